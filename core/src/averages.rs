@@ -1,0 +1,312 @@
+//! Run averages with block-averaged error bars, in fixed memory (heapless), no allocation.
+//!
+//! Samples are grouped into consecutive blocks; when all `B` blocks are full, neighbouring blocks
+//! are merged and the block length doubles, so any run length fits in B blocks of equal length.
+//! The error of a mean is the standard error of the block means; the error of a function of
+//! several means (the tensor S2, th2, mu) is the delete-one-block jackknife. Only complete blocks
+//! enter the errors; every sample enters the means.
+
+use heapless::Vec as FixedVec;
+
+use crate::observe::Sample;
+
+/// A mean with its error bar (NaN when fewer than two complete blocks exist).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimate {
+    pub mean: f64,
+    pub error: f64,
+}
+
+/// Joint block sums of `Q` quantities.
+#[derive(Clone, Debug)]
+pub struct Blocks<const Q: usize, const B: usize> {
+    sums: FixedVec<[f64; Q], B>,
+    block_len: u64,
+    current: [f64; Q],
+    current_len: u64,
+    total: [f64; Q],
+    count: u64,
+}
+
+impl<const Q: usize, const B: usize> Default for Blocks<Q, B> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const Q: usize, const B: usize> Blocks<Q, B> {
+    pub fn new() -> Self {
+        assert!(
+            B >= 4 && B % 2 == 0,
+            "block count must be even and at least 4"
+        );
+        Blocks {
+            sums: FixedVec::new(),
+            block_len: 1,
+            current: [0.0; Q],
+            current_len: 0,
+            total: [0.0; Q],
+            count: 0,
+        }
+    }
+
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    pub fn complete_blocks(&self) -> usize {
+        self.sums.len()
+    }
+
+    pub fn push(&mut self, x: [f64; Q]) {
+        for q in 0..Q {
+            self.total[q] += x[q];
+            self.current[q] += x[q];
+        }
+        self.count += 1;
+        self.current_len += 1;
+        if self.current_len == self.block_len {
+            // Never full here: a full set is merged right after it fills.
+            let _ = self.sums.push(self.current);
+            self.current = [0.0; Q];
+            self.current_len = 0;
+            if self.sums.is_full() {
+                for k in 0..B / 2 {
+                    let (a, b) = (self.sums[2 * k], self.sums[2 * k + 1]);
+                    let mut m = [0.0; Q];
+                    for q in 0..Q {
+                        m[q] = a[q] + b[q];
+                    }
+                    self.sums[k] = m;
+                }
+                self.sums.truncate(B / 2);
+                self.block_len *= 2;
+            }
+        }
+    }
+
+    /// Means over all samples.
+    pub fn means(&self) -> [f64; Q] {
+        let mut m = [f64::NAN; Q];
+        if self.count > 0 {
+            for q in 0..Q {
+                m[q] = self.total[q] / self.count as f64;
+            }
+        }
+        m
+    }
+
+    /// Mean of quantity `q` and the standard error of its block means.
+    pub fn mean(&self, q: usize) -> Estimate {
+        self.jackknife(|m| m[q])
+    }
+
+    /// A function of the means with its jackknife error over complete blocks. For a plain mean
+    /// the jackknife equals the standard error of the block means.
+    pub fn jackknife<F: Fn(&[f64; Q]) -> f64>(&self, f: F) -> Estimate {
+        let mean = f(&self.means());
+        let nb = self.sums.len();
+        if nb < 2 {
+            return Estimate {
+                mean,
+                error: f64::NAN,
+            };
+        }
+        let mut all = [0.0; Q];
+        for b in self.sums.iter() {
+            for q in 0..Q {
+                all[q] += b[q];
+            }
+        }
+        let len = ((nb - 1) as u64 * self.block_len) as f64;
+        let mut values: FixedVec<f64, B> = FixedVec::new();
+        let mut avg = 0.0;
+        for b in self.sums.iter() {
+            let mut m = [0.0; Q];
+            for q in 0..Q {
+                m[q] = (all[q] - b[q]) / len;
+            }
+            let v = f(&m);
+            avg += v;
+            let _ = values.push(v);
+        }
+        avg /= nb as f64;
+        let mut ss = 0.0;
+        for v in values.iter() {
+            ss += (v - avg) * (v - avg);
+        }
+        Estimate {
+            mean,
+            error: libm::sqrt(ss * (nb - 1) as f64 / nb as f64),
+        }
+    }
+}
+
+/// Index of each quantity in the run's block sums.
+pub mod q {
+    pub const C: usize = 0;
+    pub const S: usize = 1;
+    pub const S2: usize = 2;
+    pub const S2_SQ: usize = 3;
+    pub const OMEGA: usize = 4;
+    pub const ROTATION: usize = 5;
+    pub const PRESSURE: usize = 6;
+    pub const SHEAR: usize = 7;
+    pub const ENERGY: usize = 8;
+    pub const Z: usize = 9;
+    pub const COUNT: usize = 10;
+}
+
+/// Number of blocks kept for the run averages.
+pub const BLOCKS: usize = 64;
+
+/// The run averages of MODEL.md section 5, taken from the samples after the transient.
+#[derive(Clone, Debug)]
+pub struct RunAverages {
+    blocks: Blocks<{ q::COUNT }, BLOCKS>,
+    gdot: f64,
+    start_step: u64,
+    previous: Option<(f64, f64)>,
+    max_overlap: f64,
+    crossings_max: u64,
+}
+
+/// The summary of a run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Summary {
+    pub samples: u64,
+    pub blocks: usize,
+    /// Largest eigenvalue of the run-averaged ordering tensor, |(<c>, <s>)|.
+    pub s2_tensor: Estimate,
+    /// Director of the run-averaged ordering tensor, atan2(<s>, <c>)/2.
+    pub th2_tensor: Estimate,
+    /// Average of the instantaneous S2(gamma), and its standard deviation over samples.
+    pub s2_mean: Estimate,
+    pub s2_std: f64,
+    /// -<omega>/gdot from instantaneous angular velocities.
+    pub omega: Estimate,
+    /// -<dtheta/dt>/gdot from the accumulated angles: the exact time average between samples.
+    pub rotation: Estimate,
+    pub pressure: Estimate,
+    pub shear_stress: Estimate,
+    pub mu: Estimate,
+    /// p / gdot.
+    pub eta_p: Estimate,
+    pub energy: Estimate,
+    pub z: Estimate,
+    pub max_overlap: f64,
+    pub max_crossings: u64,
+}
+
+impl RunAverages {
+    /// Averages samples from `start_step` on (the end of the transient).
+    pub fn new(gdot: f64, start_step: u64) -> Self {
+        RunAverages {
+            blocks: Blocks::new(),
+            gdot,
+            start_step,
+            previous: None,
+            max_overlap: 0.0,
+            crossings_max: 0,
+        }
+    }
+
+    /// Adds a sample (ignored for the averages before the end of the transient) and returns its
+    /// rotation rate -<dtheta/dt>/gdot averaged exactly over the interval since the previous sample
+    /// (the instantaneous value for the first sample).
+    pub fn push(&mut self, s: &Sample) -> f64 {
+        let rotation = match self.previous {
+            Some((angle, time)) if s.time > time => {
+                -(s.angle_sum - angle) / (s.n as f64 * self.gdot * (s.time - time))
+            }
+            _ => s.omega,
+        };
+        self.previous = Some((s.angle_sum, s.time));
+        if s.step < self.start_step {
+            return rotation;
+        }
+        let s2 = s.s2();
+        let mut x = [0.0; q::COUNT];
+        x[q::C] = s.nematic.c;
+        x[q::S] = s.nematic.s;
+        x[q::S2] = s2;
+        x[q::S2_SQ] = s2 * s2;
+        x[q::OMEGA] = s.omega;
+        x[q::ROTATION] = rotation;
+        x[q::PRESSURE] = s.pressure();
+        x[q::SHEAR] = s.shear_stress();
+        x[q::ENERGY] = s.energy_per_particle();
+        x[q::Z] = s.z();
+        self.blocks.push(x);
+        if s.stats.max_overlap > self.max_overlap {
+            self.max_overlap = s.stats.max_overlap;
+        }
+        if s.stats.crossings > self.crossings_max {
+            self.crossings_max = s.stats.crossings;
+        }
+        rotation
+    }
+
+    pub fn summary(&self) -> Summary {
+        let b = &self.blocks;
+        let m = b.means();
+        let s2_var = m[q::S2_SQ] - m[q::S2] * m[q::S2];
+        let gdot = self.gdot;
+        Summary {
+            samples: b.count(),
+            blocks: b.complete_blocks(),
+            s2_tensor: b.jackknife(|m| libm::sqrt(m[q::C] * m[q::C] + m[q::S] * m[q::S])),
+            th2_tensor: b.jackknife(|m| 0.5 * libm::atan2(m[q::S], m[q::C])),
+            s2_mean: b.mean(q::S2),
+            s2_std: libm::sqrt(if s2_var > 0.0 { s2_var } else { 0.0 }),
+            omega: b.mean(q::OMEGA),
+            rotation: b.mean(q::ROTATION),
+            pressure: b.mean(q::PRESSURE),
+            shear_stress: b.mean(q::SHEAR),
+            mu: b.jackknife(|m| m[q::SHEAR] / m[q::PRESSURE]),
+            eta_p: b.jackknife(|m| m[q::PRESSURE] / gdot),
+            energy: b.mean(q::ENERGY),
+            z: b.mean(q::Z),
+            max_overlap: self.max_overlap,
+            max_crossings: self.crossings_max,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn block_error_of_independent_samples_matches_the_standard_error() {
+        // A deterministic sequence with known mean 0.5 and variance 1/12 (equidistributed).
+        let mut b: Blocks<1, 64> = Blocks::new();
+        let golden = 0.618_033_988_749_894_9;
+        let n = 1 << 14;
+        for k in 0..n {
+            b.push([(k as f64 * golden) % 1.0]);
+        }
+        let e = b.mean(0);
+        assert!((e.mean - 0.5).abs() < 1e-3);
+        assert_eq!(b.complete_blocks(), 32);
+        assert!(e.error > 0.0 && e.error < 5.0 * libm::sqrt(1.0 / 12.0 / n as f64) + 1e-3);
+    }
+
+    #[test]
+    fn constant_samples_have_zero_error_and_exact_mean() {
+        let mut b: Blocks<2, 8> = Blocks::new();
+        for _ in 0..100 {
+            b.push([2.0, -1.0]);
+        }
+        assert_eq!(
+            b.mean(0),
+            Estimate {
+                mean: 2.0,
+                error: 0.0
+            }
+        );
+        let j = b.jackknife(|m| m[0] * m[1]);
+        assert_eq!(j.mean, -2.0);
+        assert_eq!(j.error, 0.0);
+    }
+}

@@ -1,0 +1,210 @@
+//! Contact kernels: one per shape pair, each a pure function of the pair's geometry.
+//!
+//! The harmonic contact law of MODEL.md section 2: with r the closest distance between the spines
+//! and d = (D_i + D_j)/2, U = (k_e/2)(1 - r/d)^2 for r < d and the force on i is
+//! (k_e/d)(1 - r/d) n, n = (p_i - p_j)/r. The kernel is chosen per scene and monomorphised, so a
+//! disk scene never computes a torque.
+//!
+//! A pair at r = 0 (coincident disk centres, crossed spines) has a flat energy U = k_e/2: its true
+//! gradient is zero, so it gets no force. Such a pair is a deep-overlap event that the observers
+//! count (`crossings`); no push-apart rule is applied (it would not be the paper's model).
+
+use glam::DVec2;
+
+use crate::spine_distance::{closest_separation, spine_closest_points};
+use crate::K_E;
+
+/// Spine distances at or below this fraction of d count as crossed spines (or coincident centres):
+/// there the computed distance is rounding noise around the flat r = 0 region, so the force is zero.
+pub const CROSSING_FRACTION: f64 = 1e-12;
+
+/// One overlapping pair, as seen from particle i (the lower index).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Contact {
+    /// Force on i; j receives its negative.
+    pub force: DVec2,
+    /// Torque (z component) on i and on j.
+    pub torque_i: f64,
+    pub torque_j: f64,
+    /// Closest distance between the spines (centres, for disks) and the contact distance d.
+    pub r: f64,
+    pub d: f64,
+    /// The closest point on spine i relative to centre i (the contact point lies on the line
+    /// from here towards spine j, see MODEL.md).
+    pub arm_i: DVec2,
+}
+
+impl Contact {
+    /// Elastic energy of the pair, (k_e/2)(1 - r/d)^2.
+    #[inline(always)]
+    pub fn energy(&self) -> f64 {
+        let x = 1.0 - self.r / self.d;
+        0.5 * K_E * x * x
+    }
+
+    /// Overlap 1 - r/d, in (0, 1].
+    #[inline(always)]
+    pub fn overlap(&self) -> f64 {
+        1.0 - self.r / self.d
+    }
+}
+
+/// A pair interaction of the 2D engine. `dr` is the minimum-image vector from i to j.
+pub trait PairKernel: Copy {
+    /// Whether contacts exert torques: false lets the dynamics skip the torque columns' use.
+    const TORQUES: bool;
+    /// Largest centre distance at which two particles of diameters `di`, `dj` can touch.
+    fn reach(&self, di: f64, dj: f64) -> f64;
+    /// The contact, or `None` when the pair does not overlap.
+    fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact>;
+}
+
+/// Disks (alpha = 0): orientation-blind, no torque.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Disk;
+
+impl PairKernel for Disk {
+    const TORQUES: bool = false;
+
+    #[inline(always)]
+    fn reach(&self, di: f64, dj: f64) -> f64 {
+        0.5 * (di + dj)
+    }
+
+    #[inline(always)]
+    fn contact(&self, dr: DVec2, _ui: DVec2, _uj: DVec2, di: f64, dj: f64) -> Option<Contact> {
+        let d = 0.5 * (di + dj);
+        let r2 = dr.dot(dr);
+        if r2 >= d * d {
+            return None;
+        }
+        let r = libm::sqrt(r2);
+        let force = if r > CROSSING_FRACTION * d {
+            // n = (r_i - r_j)/r = -dr/r.
+            dr * (-(K_E / d) * (1.0 - r / d) / r)
+        } else {
+            DVec2::ZERO
+        };
+        Some(Contact {
+            force,
+            torque_i: 0.0,
+            torque_j: 0.0,
+            r,
+            d,
+            arm_i: DVec2::ZERO,
+        })
+    }
+}
+
+/// Spherocylinders of asphericity alpha: spine length A = alpha D.
+#[derive(Clone, Copy, Debug)]
+pub struct Spherocylinder {
+    /// alpha / 2: the half spine length per unit diameter.
+    pub half_alpha: f64,
+}
+
+impl Spherocylinder {
+    pub fn new(alpha: f64) -> Self {
+        Spherocylinder {
+            half_alpha: 0.5 * alpha,
+        }
+    }
+}
+
+impl PairKernel for Spherocylinder {
+    const TORQUES: bool = true;
+
+    #[inline(always)]
+    fn reach(&self, di: f64, dj: f64) -> f64 {
+        self.half_alpha * (di + dj) + 0.5 * (di + dj)
+    }
+
+    #[inline(always)]
+    fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact> {
+        let d = 0.5 * (di + dj);
+        let (hi, hj) = (self.half_alpha * di, self.half_alpha * dj);
+        let reach = hi + hj + d;
+        if dr.dot(dr) >= reach * reach {
+            return None;
+        }
+        let c = spine_closest_points(dr, ui, hi, uj, hj);
+        let w = closest_separation(dr, ui, uj, c);
+        let r2 = w.dot(w);
+        if r2 >= d * d {
+            return None;
+        }
+        let r = libm::sqrt(r2);
+        let arm_i = ui * c.s;
+        if r <= CROSSING_FRACTION * d {
+            return Some(Contact {
+                force: DVec2::ZERO,
+                torque_i: 0.0,
+                torque_j: 0.0,
+                r,
+                d,
+                arm_i,
+            });
+        }
+        let force = w * ((K_E / d) * (1.0 - r / d) / r);
+        // tau_i = (p_i - r_i) x F, tau_j = (p_j - r_j) x (-F).
+        let torque_i = arm_i.x * force.y - arm_i.y * force.x;
+        let arm_j = uj * c.t;
+        let torque_j = arm_j.y * force.x - arm_j.x * force.y;
+        Some(Contact {
+            force,
+            torque_i,
+            torque_j,
+            r,
+            d,
+            arm_i,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zero_length_spines_reduce_to_disks() {
+        let k = Spherocylinder::new(0.0);
+        let dr = DVec2::new(0.3, -0.7);
+        let (ui, uj) = (DVec2::new(0.6, 0.8), DVec2::new(-0.8, 0.6));
+        let a = k.contact(dr, ui, uj, 1.0, 1.4).unwrap();
+        let b = Disk.contact(dr, ui, uj, 1.0, 1.4).unwrap();
+        assert!((a.force - b.force).length() < 1e-15);
+        assert_eq!(a.torque_i, 0.0);
+        assert_eq!(a.torque_j, 0.0);
+        assert!((a.energy() - b.energy()).abs() < 1e-16);
+    }
+
+    #[test]
+    fn coincident_and_crossed_pairs_get_no_force_and_no_nan() {
+        let c = Disk
+            .contact(DVec2::ZERO, DVec2::X, DVec2::X, 1.0, 1.0)
+            .unwrap();
+        assert_eq!(c.force, DVec2::ZERO);
+        assert_eq!(c.energy(), 0.5);
+        let k = Spherocylinder::new(1.0);
+        let c = k
+            .contact(DVec2::new(0.1, 0.05), DVec2::X, DVec2::Y, 1.0, 1.0)
+            .unwrap();
+        assert_eq!(c.r, 0.0);
+        assert_eq!(c.force, DVec2::ZERO);
+        assert!(c.torque_i == 0.0 && c.torque_j == 0.0);
+    }
+
+    #[test]
+    fn separated_pairs_do_not_touch() {
+        let k = Spherocylinder::new(1.0);
+        assert!(k
+            .contact(DVec2::new(0.0, 1.01), DVec2::X, DVec2::X, 1.0, 1.0)
+            .is_none());
+        assert!(k
+            .contact(DVec2::new(2.01, 0.0), DVec2::X, DVec2::X, 1.0, 1.0)
+            .is_none());
+        assert!(k
+            .contact(DVec2::new(1.99, 0.0), DVec2::X, DVec2::X, 1.0, 1.0)
+            .is_some());
+    }
+}

@@ -1,0 +1,96 @@
+//! Overdamped dynamics against an affinely deformed host fluid (MODEL.md section 2).
+//!
+//! Balancing the area-integrated drag -k_d (v_particle - G r) against the elastic force and torque
+//! gives, with M_i = a_i (I_v 1 + dI u u^T) the second-moment tensor of particle i,
+//!   dr_i/dt = G r_i + F_i / (k_d a_i)
+//!   omega_i = [G_yx M_xx + (G_yy - G_xx) M_xy - G_xy M_yy] / (a_i I_i) + tau_i / (k_d a_i I_i).
+//! One formula serves every traceless G: simple shear (only G_xy = gdot) gives
+//! -gdot (1/2)(1 - beta cos 2 th), pure shear (G_xx = -G_yy = gdot/2) gives -(gdot/2) beta sin 2 th.
+
+use crate::shape;
+
+/// A traceless 2 x 2 velocity gradient G (G_yy = -G_xx), v_host(r) = G r.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HostFlow {
+    pub gxx: f64,
+    pub gxy: f64,
+    pub gyx: f64,
+}
+
+impl HostFlow {
+    /// Simple shear v = gdot y x (gdot = 0: no flow, relaxation).
+    pub fn simple_shear(gdot: f64) -> Self {
+        HostFlow {
+            gxx: 0.0,
+            gxy: gdot,
+            gyx: 0.0,
+        }
+    }
+
+    /// The rate of strain that drives the Lees-Edwards offset.
+    pub fn shear_rate(&self) -> f64 {
+        self.gxy
+    }
+
+    #[inline(always)]
+    pub fn velocity(&self, x: f64, y: f64) -> (f64, f64) {
+        (self.gxx * x + self.gxy * y, self.gyx * x - self.gxx * y)
+    }
+}
+
+/// Orientation-dependent host rotation, precomputed for one asphericity.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HostRotation {
+    /// I_v / I.
+    iv_frac: f64,
+    /// beta = dI / I.
+    beta: f64,
+}
+
+impl HostRotation {
+    pub fn new(alpha: f64) -> Self {
+        let beta = shape::beta(alpha);
+        HostRotation {
+            iv_frac: 0.5 * (1.0 - beta),
+            beta,
+        }
+    }
+
+    pub fn beta(&self) -> f64 {
+        self.beta
+    }
+
+    /// Host angular velocity of a particle with orientation (ux, uy): the first term of omega.
+    #[inline(always)]
+    pub fn omega(&self, g: &HostFlow, ux: f64, uy: f64) -> f64 {
+        let mxx = self.iv_frac + self.beta * ux * ux;
+        let myy = self.iv_frac + self.beta * uy * uy;
+        let mxy = self.beta * ux * uy;
+        g.gyx * mxx - 2.0 * g.gxx * mxy - g.gxy * myy
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn general_formula_reproduces_simple_and_pure_shear() {
+        for &alpha in &[0.0, 0.25, 1.0, 4.0] {
+            let h = HostRotation::new(alpha);
+            let b = shape::beta(alpha);
+            for k in 0..16 {
+                let th = k as f64 * 0.4;
+                let (ux, uy) = (libm::cos(th), libm::sin(th));
+                let simple = h.omega(&HostFlow::simple_shear(1.0), ux, uy);
+                assert!((simple + 0.5 * (1.0 - b * libm::cos(2.0 * th))).abs() < 1e-14);
+                let pure = HostFlow {
+                    gxx: 0.5,
+                    gxy: 0.0,
+                    gyx: 0.0,
+                };
+                assert!((h.omega(&pure, ux, uy) + 0.5 * b * libm::sin(2.0 * th)).abs() < 1e-14);
+            }
+        }
+    }
+}

@@ -1,0 +1,319 @@
+//! Fixed-capacity cell list feeding a sorted half neighbour list with a skin.
+//!
+//! Cells live in sheared coordinates s = x - offset y, y: the Lees-Edwards box is a plain torus
+//! in (s, y), so a 3 x 3 stencil finds every pair once the cells are at least 1.5 times the list
+//! range wide along s (|offset| <= 1/2) and the list range high along y. Each particle's row holds
+//! the higher-indexed particles within its pair reach plus the skin, in increasing index order:
+//! with the pair loop running i upwards this is DESIGN.md's canonical summation order, and because
+//! pairs that do not overlap add nothing, the forces do not depend on the skin, the cell size or
+//! when the list was built.
+//!
+//! The list is rebuilt only when it may have become incomplete. Displacements are measured against
+//! the host's affine flow: with m the largest non-affine displacement since the build and dg the
+//! strain since the build, a pair outside reach + skin at the build can now be inside reach only if
+//! 2 m (1 + |dg|) + |dg| reach >= skin (the affine flow shears each pair by dg times its height,
+//! and only pairs within reach + 2m in height can come into contact).
+
+use heapless::Vec as FixedVec;
+
+use crate::error::Error;
+use crate::lees_edwards::LeesEdwards;
+use crate::state::Columns;
+
+/// Settings of the neighbour list (from the scene). None of them changes any result bit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ListSettings {
+    /// Extra range beyond the largest pair reach.
+    pub skin: f64,
+    /// Smallest cell height; the list range is used when it is larger.
+    pub min_cell: f64,
+    /// Cell width along s relative to the height: 1 + the largest |offset| (1.5 for simple shear).
+    pub shear_factor: f64,
+}
+
+/// The buffers of a neighbour list, lent by the caller.
+pub struct NeighbourList<'a> {
+    x0: &'a mut [f64],
+    y0: &'a mut [f64],
+    cell_start: &'a mut [u32],
+    cell_members: &'a mut [u32],
+    row_start: &'a mut [u32],
+    nbrs: &'a mut [u32],
+    settings: ListSettings,
+    /// Largest pair reach (centre distance at which any two particles can touch).
+    reach_max: f64,
+    strain0: f64,
+    valid: bool,
+    builds: u64,
+}
+
+/// The distinct values of c + {-1, 0, 1} modulo n (fewer than three when n < 3).
+fn stencil(c: usize, n: usize) -> FixedVec<usize, 3> {
+    let mut out = FixedVec::new();
+    for off in [n - 1, 0, 1] {
+        let v = (c + off) % n;
+        if !out.contains(&v) {
+            // Capacity 3 holds the at most three distinct values.
+            let _ = out.push(v);
+        }
+    }
+    out
+}
+
+impl<'a> NeighbourList<'a> {
+    /// `cell_start` must hold (max cells + 1), `row_start` n + 1, `cell_members`, `x0`, `y0` n each.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        x0: &'a mut [f64],
+        y0: &'a mut [f64],
+        cell_start: &'a mut [u32],
+        cell_members: &'a mut [u32],
+        row_start: &'a mut [u32],
+        nbrs: &'a mut [u32],
+        settings: ListSettings,
+        reach_max: f64,
+    ) -> Result<Self, Error> {
+        let n = x0.len();
+        for (which, have, need) in [
+            ("neighbour list y0", y0.len(), n),
+            ("cell members", cell_members.len(), n),
+            ("neighbour row starts", row_start.len(), n + 1),
+        ] {
+            if have != need {
+                return Err(Error::BufferLength { which, have, need });
+            }
+        }
+        if cell_start.is_empty() {
+            return Err(Error::BufferLength {
+                which: "cell starts",
+                have: 0,
+                need: 2,
+            });
+        }
+        if !(settings.skin > 0.0 && settings.skin.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "skin",
+                value: settings.skin,
+                allowed: "a finite value > 0",
+            });
+        }
+        if !(settings.min_cell >= 0.0 && settings.min_cell.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "cell_size",
+                value: settings.min_cell,
+                allowed: "a finite value >= 0 (the list range is used when larger)",
+            });
+        }
+        Ok(NeighbourList {
+            x0,
+            y0,
+            cell_start,
+            cell_members,
+            row_start,
+            nbrs,
+            settings,
+            reach_max,
+            strain0: 0.0,
+            valid: false,
+            builds: 0,
+        })
+    }
+
+    /// How many times the list has been built.
+    pub fn builds(&self) -> u64 {
+        self.builds
+    }
+
+    /// The list range: largest reach plus skin.
+    pub fn range(&self) -> f64 {
+        self.reach_max + self.settings.skin
+    }
+
+    /// Forces a rebuild at the next check (after the state was changed from outside).
+    pub fn invalidate(&mut self) {
+        self.valid = false;
+    }
+
+    /// Rows of the half list: particle i's higher-indexed neighbours are
+    /// `nbrs[row_start[i]..row_start[i + 1]]`, sorted increasingly.
+    pub fn rows(&self) -> (&[u32], &[u32]) {
+        (self.row_start, self.nbrs)
+    }
+
+    /// Whether the list must be rebuilt before forces are computed at these positions.
+    pub fn needs_rebuild(&self, cols: &Columns<'_>, bx: &LeesEdwards, strain: f64) -> bool {
+        if !self.valid {
+            return true;
+        }
+        let dg = strain - self.strain0;
+        let mut m2: f64 = 0.0;
+        for i in 0..cols.x.len() {
+            let y0 = self.y0[i];
+            let (mut dx, dy) = bx.separation(self.x0[i] + dg * y0, y0, cols.x[i], cols.y[i]);
+            // The affinely advected reference point may sit outside the box: reduce once more.
+            if dx > bx.half_l {
+                dx -= bx.l;
+            } else if dx < -bx.half_l {
+                dx += bx.l;
+            }
+            let d2 = dx * dx + dy * dy;
+            if d2 > m2 {
+                m2 = d2;
+            }
+        }
+        let m = libm::sqrt(m2);
+        let dg = dg.abs();
+        // The comparison is false for NaN displacements; those are caught by the stability check.
+        2.0 * m * (1.0 + dg) + dg * self.reach_max >= self.settings.skin
+    }
+
+    /// Builds the cell list and the half neighbour list for the positions in `cols`.
+    pub fn build<F: Fn(f64, f64) -> f64>(
+        &mut self,
+        cols: &Columns<'_>,
+        bx: &LeesEdwards,
+        strain: f64,
+        reach: F,
+    ) -> Result<(), Error> {
+        self.valid = false;
+        let n = cols.x.len();
+        let l = bx.l;
+        let range = self.range();
+        if l < 2.0 * range {
+            return Err(Error::BoxTooSmall {
+                length: l,
+                need: 2.0 * range,
+            });
+        }
+        let height = if self.settings.min_cell > range {
+            self.settings.min_cell
+        } else {
+            range
+        };
+        let ncy = ((l / height) as usize).max(1);
+        let ncs = ((l / (self.settings.shear_factor * height)) as usize).max(1);
+        let ncells = ncs * ncy;
+        if self.cell_start.len() < ncells + 1 {
+            return Err(Error::Capacity {
+                which: "cell list (cells)",
+                have: self.cell_start.len() - 1,
+                need: ncells,
+            });
+        }
+        let (sy, ss) = (ncy as f64 / l, ncs as f64 / l);
+        let cell_of = |x: f64, y: f64| -> usize {
+            let mut yc = y + bx.half_l;
+            if yc < 0.0 {
+                yc += l;
+            } else if yc >= l {
+                yc -= l;
+            }
+            let s = x - bx.offset * y + bx.half_l;
+            let sc = s - l * libm::floor(s / l);
+            let iy = ((yc * sy) as usize).min(ncy - 1);
+            let is = ((sc * ss) as usize).min(ncs - 1);
+            iy * ncs + is
+        };
+        // Counting sort of particles into cells, members in increasing index within each cell.
+        // row_start temporarily holds each particle's cell.
+        let starts = &mut self.cell_start[..ncells + 1];
+        starts.fill(0);
+        for i in 0..n {
+            let c = cell_of(cols.x[i], cols.y[i]);
+            self.row_start[i] = c as u32;
+            starts[c + 1] += 1;
+        }
+        for c in 0..ncells {
+            starts[c + 1] += starts[c];
+        }
+        for i in 0..n {
+            let c = self.row_start[i] as usize;
+            self.cell_members[starts[c] as usize] = i as u32;
+            starts[c] += 1;
+        }
+        for c in (1..=ncells).rev() {
+            starts[c] = starts[c - 1];
+        }
+        starts[0] = 0;
+
+        let cap = self.nbrs.len();
+        let skin = self.settings.skin;
+        let mut count = 0usize;
+        for i in 0..n {
+            let c = self.row_start[i] as usize;
+            self.row_start[i] = count as u32;
+            let row_begin = count;
+            let (ci_y, ci_s) = (c / ncs, c % ncs);
+            let (xi, yi, di) = (cols.x[i], cols.y[i], cols.diameter[i]);
+            for cy in stencil(ci_y, ncy) {
+                for cs in stencil(ci_s, ncs) {
+                    let cell = cy * ncs + cs;
+                    let (a, b) = (starts[cell] as usize, starts[cell + 1] as usize);
+                    for &j in &self.cell_members[a..b] {
+                        let j = j as usize;
+                        if j <= i {
+                            continue;
+                        }
+                        let (dx, dy) = bx.separation(xi, yi, cols.x[j], cols.y[j]);
+                        let r = reach(di, cols.diameter[j]) + skin;
+                        if dx * dx + dy * dy < r * r {
+                            if count < cap {
+                                self.nbrs[count] = j as u32;
+                            }
+                            count += 1;
+                        }
+                    }
+                }
+            }
+            if count <= cap {
+                insertion_sort(&mut self.nbrs[row_begin..count]);
+            }
+        }
+        self.row_start[n] = count as u32;
+        if count > cap {
+            return Err(Error::Capacity {
+                which: "neighbour list (pairs)",
+                have: cap,
+                need: count,
+            });
+        }
+        self.x0.copy_from_slice(cols.x);
+        self.y0.copy_from_slice(cols.y);
+        self.strain0 = strain;
+        self.valid = true;
+        self.builds += 1;
+        Ok(())
+    }
+}
+
+/// Rows are short (a few to a few tens of entries): insertion sort is fast and allocation-free.
+fn insertion_sort(v: &mut [u32]) {
+    for k in 1..v.len() {
+        let x = v[k];
+        let mut m = k;
+        while m > 0 && v[m - 1] > x {
+            v[m] = v[m - 1];
+            m -= 1;
+        }
+        v[m] = x;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stencil_is_distinct_for_small_grids() {
+        assert_eq!(stencil(0, 1).as_slice(), &[0]);
+        assert_eq!(stencil(1, 2).len(), 2);
+        assert_eq!(stencil(0, 5).as_slice(), &[4, 0, 1]);
+    }
+
+    #[test]
+    fn insertion_sort_sorts() {
+        let mut v = [5u32, 1, 4, 1, 9, 0];
+        insertion_sort(&mut v);
+        assert_eq!(v, [0, 1, 1, 4, 5, 9]);
+    }
+}

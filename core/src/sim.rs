@@ -1,0 +1,616 @@
+//! The engine: state, box, neighbour list, contact kernel, dynamics and integrator in one place.
+//!
+//! A [`Sim`] borrows every buffer from its caller ([`Layout`] says how large) and is generic over
+//! the contact kernel and the integration scheme, so each scene runs a loop specialised for it.
+
+use core::marker::PhantomData;
+
+use glam::DVec2;
+use rand_core::SeedableRng;
+use rand_pcg::Pcg64;
+
+use crate::contact::PairKernel;
+use crate::dynamics::{HostFlow, HostRotation};
+use crate::error::Error;
+use crate::init;
+use crate::lees_edwards::{advance_offset, LeesEdwards};
+use crate::neighbours::{ListSettings, NeighbourList};
+use crate::observe::{ContactStats, Nematic, NoObserver, PairObserver, Sample, CROSSING_FRACTION};
+use crate::rotation::rotate;
+use crate::shape::Mobility;
+use crate::state::{state_hash, Columns, ColumnsMut, Header};
+
+/// An integration scheme (the only place time advances).
+pub trait Scheme {
+    const NAME: &'static str;
+    /// Force evaluations per step.
+    const STAGES: usize;
+}
+
+/// Forward Euler: q(t + dt) = q + dt V(q, t).
+pub struct Euler;
+/// Heun (explicit trapezoidal predictor-corrector), the paper's integrator (MODEL.md section 4).
+pub struct Heun;
+
+impl Scheme for Euler {
+    const NAME: &'static str = "euler";
+    const STAGES: usize = 1;
+}
+impl Scheme for Heun {
+    const NAME: &'static str = "heun";
+    const STAGES: usize = 2;
+}
+
+/// Scratch columns per particle: mobilities (2), velocities (3), list reference positions (2).
+const BASE_SCRATCH: usize = 7;
+/// Heun keeps the start of the step and its first velocities: x, y, ux, uy, vx, vy, omega.
+const HEUN_SCRATCH: usize = 7;
+
+/// The sizes of the buffers a scene needs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Layout {
+    pub n: usize,
+    /// State arena, f64 words.
+    pub arena: usize,
+    /// Scratch, f64 words.
+    pub scratch: usize,
+    /// Cell and neighbour lists, u32 words.
+    pub lists: usize,
+    pub max_cells: usize,
+    pub neighbour_capacity: usize,
+}
+
+impl Layout {
+    pub fn new<S: Scheme>(n: usize, max_cells: usize, neighbour_capacity: usize) -> Self {
+        let cols = BASE_SCRATCH + if S::STAGES > 1 { HEUN_SCRATCH } else { 0 };
+        Layout {
+            n,
+            arena: crate::state::COLUMNS_2D.len() * n,
+            scratch: cols * n,
+            lists: (max_cells + 1) + n + (n + 1) + neighbour_capacity,
+            max_cells,
+            neighbour_capacity,
+        }
+    }
+
+    /// Bytes per particle of state, scratch and lists together.
+    pub fn bytes_per_particle(&self) -> f64 {
+        ((self.arena + self.scratch) * 8 + self.lists * 4) as f64 / self.n as f64
+    }
+}
+
+/// Run parameters the core needs (everything else is in the state).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Params {
+    pub dt: f64,
+    /// Shear rate gdot of simple shear (0: relaxation in a fixed box).
+    pub gdot: f64,
+    pub skin: f64,
+    /// Smallest cell size (0: the list range).
+    pub cell_size: f64,
+}
+
+impl Params {
+    pub fn validate(&self) -> Result<(), Error> {
+        if !(self.dt > 0.0 && self.dt.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "dt",
+                value: self.dt,
+                allowed: "a finite value > 0",
+            });
+        }
+        if !(self.gdot >= 0.0 && self.gdot.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "rate",
+                value: self.gdot,
+                allowed: "a finite shear rate >= 0",
+            });
+        }
+        Ok(())
+    }
+}
+
+/// The simulation of one scene.
+pub struct Sim<'a, K: PairKernel, S: Scheme> {
+    header: &'a mut Header,
+    cols: ColumnsMut<'a>,
+    mob_t: &'a mut [f64],
+    mob_r: &'a mut [f64],
+    vx: &'a mut [f64],
+    vy: &'a mut [f64],
+    w: &'a mut [f64],
+    saved: [&'a mut [f64]; HEUN_SCRATCH],
+    list: NeighbourList<'a>,
+    kernel: K,
+    flow: HostFlow,
+    host: HostRotation,
+    dt: f64,
+    _scheme: PhantomData<S>,
+}
+
+fn split<T>(buf: &mut [T], n: usize) -> (&mut [T], &mut [T]) {
+    buf.split_at_mut(n)
+}
+
+impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
+    /// Builds a simulation over lent buffers. The arena's diameter column must be filled; the
+    /// positions and orientations are used as they are (see [`Sim::place_random`]).
+    pub fn new(
+        header: &'a mut Header,
+        arena: &'a mut [f64],
+        scratch: &'a mut [f64],
+        lists: &'a mut [u32],
+        layout: &Layout,
+        kernel: K,
+        params: &Params,
+    ) -> Result<Self, Error> {
+        header.validate()?;
+        params.validate()?;
+        let n = header.n as usize;
+        if layout.n != n
+            || *layout != Layout::new::<S>(n, layout.max_cells, layout.neighbour_capacity)
+        {
+            return Err(Error::BufferLength {
+                which: "layout (particle count or scheme)",
+                have: layout.n,
+                need: n,
+            });
+        }
+        for (which, have, need) in [
+            ("scratch", scratch.len(), layout.scratch),
+            ("lists", lists.len(), layout.lists),
+        ] {
+            if have != need {
+                return Err(Error::BufferLength { which, have, need });
+            }
+        }
+        let cols = ColumnsMut::split(arena, n)?;
+        let mut dmax: f64 = 0.0;
+        for &d in cols.diameter.iter() {
+            if !(d > 0.0 && d.is_finite()) {
+                return Err(Error::InvalidParameter {
+                    name: "diameter",
+                    value: d,
+                    allowed: "finite and > 0",
+                });
+            }
+            dmax = dmax.max(d);
+        }
+        let (mob_t, rest) = split(scratch, n);
+        let (mob_r, rest) = split(rest, n);
+        let (vx, rest) = split(rest, n);
+        let (vy, rest) = split(rest, n);
+        let (w, rest) = split(rest, n);
+        let (x0, rest) = split(rest, n);
+        let (y0, mut rest) = split(rest, n);
+        let mut saved: [&'a mut [f64]; HEUN_SCRATCH] = Default::default();
+        if S::STAGES > 1 {
+            for slot in saved.iter_mut() {
+                let (a, b) = split(rest, n);
+                *slot = a;
+                rest = b;
+            }
+        }
+        let alpha = header.alpha;
+        for i in 0..n {
+            let m = Mobility::new(alpha, cols.diameter[i]);
+            mob_t[i] = m.translational;
+            mob_r[i] = m.rotational;
+        }
+        let (cell_start, rest) = split(lists, layout.max_cells + 1);
+        let (cell_members, rest) = split(rest, n);
+        let (row_start, nbrs) = split(rest, n + 1);
+        let settings = ListSettings {
+            skin: params.skin,
+            min_cell: params.cell_size,
+            shear_factor: if params.gdot > 0.0 { 1.5 } else { 1.0 },
+        };
+        let list = NeighbourList::new(
+            x0,
+            y0,
+            cell_start,
+            cell_members,
+            row_start,
+            nbrs,
+            settings,
+            kernel.reach(dmax, dmax),
+        )?;
+        let l = header.lx;
+        if l < 2.0 * list.range() {
+            return Err(Error::BoxTooSmall {
+                length: l,
+                need: 2.0 * list.range(),
+            });
+        }
+        Ok(Sim {
+            header,
+            cols,
+            mob_t,
+            mob_r,
+            vx,
+            vy,
+            w,
+            saved,
+            list,
+            kernel,
+            flow: HostFlow::simple_shear(params.gdot),
+            host: HostRotation::new(alpha),
+            dt: params.dt,
+            _scheme: PhantomData,
+        })
+    }
+
+    pub fn header(&self) -> &Header {
+        self.header
+    }
+
+    pub fn columns(&self) -> Columns<'_> {
+        self.cols.view()
+    }
+
+    /// Mutable access to the state columns (tests, initial configurations). Invalidates the list.
+    pub fn columns_mut(&mut self) -> &mut ColumnsMut<'a> {
+        self.list.invalidate();
+        &mut self.cols
+    }
+
+    pub fn n(&self) -> usize {
+        self.header.n as usize
+    }
+
+    /// The 64-bit hash of the full state (header and arena).
+    pub fn state_hash(&self) -> u64 {
+        state_hash(self.header, self.cols.view())
+    }
+
+    /// How many times the neighbour list was built.
+    pub fn list_builds(&self) -> u64 {
+        self.list.builds()
+    }
+
+    pub fn gdot(&self) -> f64 {
+        self.flow.shear_rate()
+    }
+
+    fn box_at(&self, offset: f64) -> LeesEdwards {
+        LeesEdwards::new(self.header.lx, offset)
+    }
+
+    /// Draws random centres (overlaps allowed) and uniform random orientations from `seed`,
+    /// re-drawing every particle whose spine crosses a lower-indexed one until none does
+    /// (MODEL.md, hazard 1). Returns the number of re-draw rounds.
+    pub fn place_random(&mut self, seed: u64) -> Result<usize, Error> {
+        const MAX_ROUNDS: usize = 10_000;
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let l = self.header.lx;
+        let n = self.n();
+        let draw = |cols: &mut ColumnsMut<'a>, i: usize, rng: &mut Pcg64| {
+            cols.x[i] = (init::uniform(rng) - 0.5) * l;
+            cols.y[i] = (init::uniform(rng) - 0.5) * l;
+            let (ux, uy) = init::unit_vector(rng);
+            cols.ux[i] = ux;
+            cols.uy[i] = uy;
+            cols.angle[i] = 0.0;
+        };
+        for i in 0..n {
+            draw(&mut self.cols, i, &mut rng);
+        }
+        self.header.seed = seed;
+        let bx = self.box_at(self.header.le_offset);
+        let strain = self.header.strain;
+        for round in 0..MAX_ROUNDS {
+            self.list.invalidate();
+            let kernel = self.kernel;
+            self.list
+                .build(&self.cols.view(), &bx, strain, |a, b| kernel.reach(a, b))?;
+            // Mark the higher index of every crossed pair (vx as flags).
+            self.vx.fill(0.0);
+            let mut crossings = 0usize;
+            let cols = self.cols.view();
+            let (row_start, nbrs) = self.list.rows();
+            for i in 0..n {
+                let ui = DVec2::new(cols.ux[i], cols.uy[i]);
+                for &j in &nbrs[row_start[i] as usize..row_start[i + 1] as usize] {
+                    let j = j as usize;
+                    let (dx, dy) = bx.separation(cols.x[i], cols.y[i], cols.x[j], cols.y[j]);
+                    let uj = DVec2::new(cols.ux[j], cols.uy[j]);
+                    if let Some(c) = self.kernel.contact(
+                        DVec2::new(dx, dy),
+                        ui,
+                        uj,
+                        cols.diameter[i],
+                        cols.diameter[j],
+                    ) {
+                        if c.r <= CROSSING_FRACTION * c.d {
+                            self.vx[j] = 1.0;
+                            crossings += 1;
+                        }
+                    }
+                }
+            }
+            if crossings == 0 {
+                self.list.invalidate();
+                return Ok(round);
+            }
+            if round + 1 == MAX_ROUNDS {
+                return Err(Error::Placement {
+                    crossings,
+                    rounds: MAX_ROUNDS,
+                });
+            }
+            for i in 0..n {
+                if self.vx[i] != 0.0 {
+                    draw(&mut self.cols, i, &mut rng);
+                }
+            }
+        }
+        unreachable!("the loop returns on its last round")
+    }
+
+    /// Elastic forces and torques at the current columns, then the velocities V(q) into vx, vy, w.
+    fn evaluate<O: PairObserver>(
+        &mut self,
+        bx: &LeesEdwards,
+        strain: f64,
+        obs: &mut O,
+    ) -> Result<(), Error> {
+        let kernel = self.kernel;
+        {
+            let cols = self.cols.view();
+            if self.list.needs_rebuild(&cols, bx, strain) {
+                self.list
+                    .build(&cols, bx, strain, |a, b| kernel.reach(a, b))?;
+            }
+        }
+        let n = self.n();
+        let (x, y, ux, uy, dia) = (
+            &*self.cols.x,
+            &*self.cols.y,
+            &*self.cols.ux,
+            &*self.cols.uy,
+            &*self.cols.diameter,
+        );
+        let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
+        fx.fill(0.0);
+        fy.fill(0.0);
+        if K::TORQUES {
+            tau.fill(0.0);
+        }
+        let (row_start, nbrs) = self.list.rows();
+        for i in 0..n {
+            let (xi, yi, di) = (x[i], y[i], dia[i]);
+            let ui = DVec2::new(ux[i], uy[i]);
+            let (mut fxi, mut fyi) = (fx[i], fy[i]);
+            let mut ti = if K::TORQUES { tau[i] } else { 0.0 };
+            for &j in &nbrs[row_start[i] as usize..row_start[i + 1] as usize] {
+                let j = j as usize;
+                let (dx, dy) = bx.separation(xi, yi, x[j], y[j]);
+                let dr = DVec2::new(dx, dy);
+                if let Some(c) = kernel.contact(dr, ui, DVec2::new(ux[j], uy[j]), di, dia[j]) {
+                    fxi += c.force.x;
+                    fyi += c.force.y;
+                    fx[j] -= c.force.x;
+                    fy[j] -= c.force.y;
+                    if K::TORQUES {
+                        ti += c.torque_i;
+                        tau[j] += c.torque_j;
+                    }
+                    if O::ACTIVE {
+                        obs.contact(i, j, dr, &c);
+                    }
+                }
+            }
+            fx[i] = fxi;
+            fy[i] = fyi;
+            if K::TORQUES {
+                tau[i] = ti;
+            }
+        }
+        // Velocities against the host, in place.
+        let (flow, host) = (&self.flow, &self.host);
+        let mut check = 0.0;
+        for i in 0..n {
+            let (hx, hy) = flow.velocity(x[i], y[i]);
+            fx[i] = hx + fx[i] * self.mob_t[i];
+            fy[i] = hy + fy[i] * self.mob_t[i];
+            let wh = host.omega(flow, ux[i], uy[i]);
+            tau[i] = if K::TORQUES {
+                wh + tau[i] * self.mob_r[i]
+            } else {
+                wh
+            };
+            check += fx[i] + fy[i] + tau[i];
+        }
+        if !check.is_finite() {
+            return Err(self.non_finite());
+        }
+        Ok(())
+    }
+
+    /// Names the first particle with a non-finite velocity.
+    fn non_finite(&self) -> Error {
+        let step = self.header.step;
+        for i in 0..self.n() {
+            for (field, v) in [
+                ("x velocity", self.vx[i]),
+                ("y velocity", self.vy[i]),
+                ("angular velocity", self.w[i]),
+            ] {
+                if !v.is_finite() {
+                    return Error::NonFinite {
+                        step,
+                        particle: i,
+                        field,
+                    };
+                }
+            }
+        }
+        Error::NonFinite {
+            step,
+            particle: 0,
+            field: "velocity sum (overflow)",
+        }
+    }
+
+    /// Advances one step.
+    pub fn step(&mut self) -> Result<(), Error> {
+        self.advance(&mut NoObserver)
+    }
+
+    /// Advances one step and returns the sample of the configuration it started from.
+    pub fn step_observed(&mut self) -> Result<Sample, Error> {
+        let mut stats = ContactStats::default();
+        let (nematic, angle_sum, head) = self.pre_sample();
+        let mut wsum = 0.0;
+        self.advance_with(&mut stats, &mut wsum)?;
+        Ok(self.make_sample(head, nematic, angle_sum, wsum, stats))
+    }
+
+    /// The sample of the current configuration, without advancing (one extra force evaluation).
+    pub fn observe(&mut self) -> Result<Sample, Error> {
+        let mut stats = ContactStats::default();
+        let (nematic, angle_sum, head) = self.pre_sample();
+        let bx = self.box_at(self.header.le_offset);
+        self.evaluate(&bx, self.header.strain, &mut stats)?;
+        let mut wsum = 0.0;
+        for &w in self.w.iter() {
+            wsum += w;
+        }
+        Ok(self.make_sample(head, nematic, angle_sum, wsum, stats))
+    }
+
+    fn pre_sample(&self) -> (Nematic, f64, Header) {
+        let cols = self.cols.view();
+        let mut angle_sum = 0.0;
+        for &a in cols.angle {
+            angle_sum += a;
+        }
+        (Nematic::of(&cols), angle_sum, *self.header)
+    }
+
+    fn make_sample(
+        &self,
+        head: Header,
+        nematic: Nematic,
+        angle_sum: f64,
+        wsum: f64,
+        stats: ContactStats,
+    ) -> Sample {
+        let n = self.n();
+        let volume = head.lx * head.ly;
+        let mut pressure_tensor = [0.0; 4];
+        for k in 0..4 {
+            pressure_tensor[k] = stats.virial[k] / volume;
+        }
+        let gdot = self.gdot();
+        Sample {
+            step: head.step,
+            time: head.time,
+            strain: head.strain,
+            nematic,
+            omega: if gdot > 0.0 {
+                -(wsum / n as f64) / gdot
+            } else {
+                f64::NAN
+            },
+            angle_sum,
+            stats,
+            pressure_tensor,
+            n,
+            volume,
+        }
+    }
+
+    fn advance(&mut self, obs: &mut NoObserver) -> Result<(), Error> {
+        let mut unused = 0.0;
+        self.advance_with(obs, &mut unused)
+    }
+
+    /// One step of the scheme; the first stage is observed by `obs`, and with an active observer
+    /// the sum of the first-stage angular velocities is left in `wsum`.
+    fn advance_with<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
+        let dt = self.dt;
+        let dstrain = self.flow.shear_rate() * dt;
+        let strain0 = self.header.strain;
+        let strain1 = strain0 + dstrain;
+        let offset1 = advance_offset(self.header.le_offset, dstrain);
+        let bx0 = self.box_at(self.header.le_offset);
+        let bx1 = self.box_at(offset1);
+        self.evaluate(&bx0, strain0, obs)?;
+        if O::ACTIVE {
+            let mut s = 0.0;
+            for &w in self.w.iter() {
+                s += w;
+            }
+            *wsum = s;
+        }
+        let n = self.n();
+        if S::STAGES == 1 {
+            let c = &mut self.cols;
+            for i in 0..n {
+                let w = self.w[i];
+                let (x, y) = bx1.wrap(c.x[i] + dt * self.vx[i], c.y[i] + dt * self.vy[i]);
+                c.x[i] = x;
+                c.y[i] = y;
+                let (ux, uy) = rotate(c.ux[i], c.uy[i], dt * w);
+                c.ux[i] = ux;
+                c.uy[i] = uy;
+                c.angle[i] += dt * w;
+            }
+        } else {
+            // Predictor: q* = q + dt V(q, t), left unwrapped so that V(q*) uses the same image.
+            {
+                let [xs, ys, uxs, uys, vx0, vy0, w0] = &mut self.saved;
+                let c = &mut self.cols;
+                xs.copy_from_slice(c.x);
+                ys.copy_from_slice(c.y);
+                uxs.copy_from_slice(c.ux);
+                uys.copy_from_slice(c.uy);
+                vx0.copy_from_slice(self.vx);
+                vy0.copy_from_slice(self.vy);
+                w0.copy_from_slice(self.w);
+                for i in 0..n {
+                    c.x[i] = xs[i] + dt * vx0[i];
+                    c.y[i] = ys[i] + dt * vy0[i];
+                    let (ux, uy) = rotate(uxs[i], uys[i], dt * w0[i]);
+                    c.ux[i] = ux;
+                    c.uy[i] = uy;
+                }
+            }
+            if let Err(e) = self.evaluate(&bx1, strain1, &mut NoObserver) {
+                // Leave the last good state in place.
+                let [xs, ys, uxs, uys, ..] = &self.saved;
+                let c = &mut self.cols;
+                c.x.copy_from_slice(xs);
+                c.y.copy_from_slice(ys);
+                c.ux.copy_from_slice(uxs);
+                c.uy.copy_from_slice(uys);
+                self.list.invalidate();
+                return Err(e);
+            }
+            // Corrector: q(t + dt) = q + (dt/2)(V(q, t) + V(q*, t + dt)).
+            let h = 0.5 * dt;
+            let [xs, ys, uxs, uys, vx0, vy0, w0] = &self.saved;
+            let c = &mut self.cols;
+            for i in 0..n {
+                let w = w0[i] + self.w[i];
+                let (x, y) = bx1.wrap(
+                    xs[i] + h * (vx0[i] + self.vx[i]),
+                    ys[i] + h * (vy0[i] + self.vy[i]),
+                );
+                c.x[i] = x;
+                c.y[i] = y;
+                let (ux, uy) = rotate(uxs[i], uys[i], h * w);
+                c.ux[i] = ux;
+                c.uy[i] = uy;
+                c.angle[i] += h * w;
+            }
+        }
+        let hd = &mut *self.header;
+        hd.step += 1;
+        hd.time += dt;
+        hd.strain = strain1;
+        hd.le_offset = offset1;
+        Ok(())
+    }
+}

@@ -1,0 +1,175 @@
+//! From a scene to a running core simulation: the buffers (allocated once, here), the choice of
+//! contact kernel and integrator (monomorphised), and an object-safe handle for the drivers.
+
+use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
+use shearsim_core::init;
+use shearsim_core::observe::Sample;
+use shearsim_core::sim::{Euler, Heun, Layout, Params, Scheme, Sim};
+use shearsim_core::state::{Columns, ColumnsMut, Header};
+use shearsim_core::Error;
+
+use crate::scene::{Composition, Integrator, Scene};
+
+/// What the drivers need of a simulation, whatever its kernel and scheme.
+pub trait Engine {
+    fn step(&mut self) -> Result<(), Error>;
+    /// `k` steps in the specialised loop.
+    fn steps(&mut self, k: u64) -> Result<(), Error>;
+    fn step_observed(&mut self) -> Result<Sample, Error>;
+    fn observe(&mut self) -> Result<Sample, Error>;
+    fn header(&self) -> &Header;
+    fn columns(&self) -> Columns<'_>;
+    fn state_hash(&self) -> u64;
+    fn list_builds(&self) -> u64;
+}
+
+impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
+    fn step(&mut self) -> Result<(), Error> {
+        Sim::step(self)
+    }
+    fn steps(&mut self, k: u64) -> Result<(), Error> {
+        for _ in 0..k {
+            Sim::step(self)?;
+        }
+        Ok(())
+    }
+    fn step_observed(&mut self) -> Result<Sample, Error> {
+        Sim::step_observed(self)
+    }
+    fn observe(&mut self) -> Result<Sample, Error> {
+        Sim::observe(self)
+    }
+    fn header(&self) -> &Header {
+        Sim::header(self)
+    }
+    fn columns(&self) -> Columns<'_> {
+        Sim::columns(self)
+    }
+    fn state_hash(&self) -> u64 {
+        Sim::state_hash(self)
+    }
+    fn list_builds(&self) -> u64 {
+        Sim::list_builds(self)
+    }
+}
+
+/// All memory of one run, allocated once.
+pub struct Buffers {
+    pub header: Header,
+    pub arena: Vec<f64>,
+    pub scratch: Vec<f64>,
+    pub lists: Vec<u32>,
+    pub layout: Layout,
+}
+
+/// The reach of the kernel a scene uses, for sizing the lists.
+fn max_reach(scene: &Scene) -> f64 {
+    let p = &scene.particles;
+    let dmax = match p.composition {
+        Composition::Alternating => p.size_ratio,
+        Composition::Monodisperse => 1.0,
+    };
+    (1.0 + p.alpha) * dmax
+}
+
+impl Buffers {
+    /// Allocates the buffers of a scene and fills the diameters and the header (no positions yet).
+    pub fn for_scene(scene: &Scene) -> Result<Buffers, Error> {
+        let p = &scene.particles;
+        let n = p.n;
+        let mut diameters = vec![0.0; n];
+        let composition = match p.composition {
+            Composition::Alternating => init::Composition::Alternating,
+            Composition::Monodisperse => init::Composition::Monodisperse,
+        };
+        init::diameters(composition, p.size_ratio, &mut diameters)?;
+        let l = init::box_length(p.phi, p.alpha, &diameters)?;
+        let range = max_reach(scene) + scene.neighbours.skin;
+        // Cells: at most (L / range)^2 (height range, width 1.5 range under shear, range without).
+        let per_side = (l / range).floor().max(1.0) as usize;
+        let max_cells = per_side * per_side;
+        // Half-list pairs per particle: the number density times half the disk of the list
+        // range, with a margin for density fluctuations (overridable in the scene).
+        let pairs = match scene.neighbours.pairs_per_particle {
+            Some(c) => c,
+            None => {
+                let density = n as f64 / (l * l);
+                2.0 * density * 0.5 * std::f64::consts::PI * range * range + 8.0
+            }
+        };
+        let capacity = (pairs * n as f64).ceil() as usize;
+        let layout = match scene.run.integrator {
+            Integrator::Euler => Layout::new::<Euler>(n, max_cells, capacity),
+            Integrator::Heun => Layout::new::<Heun>(n, max_cells, capacity),
+        };
+        let mut arena = vec![0.0; layout.arena];
+        {
+            let cols = ColumnsMut::split(&mut arena, n)?;
+            cols.diameter.copy_from_slice(&diameters);
+        }
+        Ok(Buffers {
+            header: Header::new_2d(n, l, p.alpha, scene.run.seed),
+            arena,
+            scratch: vec![0.0; layout.scratch],
+            lists: vec![0; layout.lists],
+            layout,
+        })
+    }
+}
+
+/// How the positions of a run begin.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// Random placement from the scene's seed.
+    Fresh,
+    /// The buffers already hold a state (a checkpoint, a test's configuration).
+    AsIs,
+}
+
+/// Builds the simulation of `scene` over `bufs` and hands it to `f`.
+pub fn with_engine<R>(
+    scene: &Scene,
+    bufs: &mut Buffers,
+    start: Start,
+    f: impl FnOnce(&mut dyn Engine) -> R,
+) -> Result<R, Error> {
+    let params = Params {
+        dt: scene.run.dt,
+        gdot: scene.gdot(),
+        skin: scene.neighbours.skin,
+        cell_size: scene.neighbours.cell_size,
+    };
+    let alpha = scene.particles.alpha;
+    fn go<K: PairKernel, S: Scheme, R>(
+        bufs: &mut Buffers,
+        kernel: K,
+        params: &Params,
+        start: Start,
+        f: impl FnOnce(&mut dyn Engine) -> R,
+    ) -> Result<R, Error> {
+        let mut sim: Sim<K, S> = Sim::new(
+            &mut bufs.header,
+            &mut bufs.arena,
+            &mut bufs.scratch,
+            &mut bufs.lists,
+            &bufs.layout,
+            kernel,
+            params,
+        )?;
+        if start == Start::Fresh {
+            let seed = sim.header().seed;
+            sim.place_random(seed)?;
+        }
+        Ok(f(&mut sim))
+    }
+    match (alpha == 0.0, scene.run.integrator) {
+        (true, Integrator::Euler) => go::<Disk, Euler, R>(bufs, Disk, &params, start, f),
+        (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, &params, start, f),
+        (false, Integrator::Euler) => {
+            go::<Spherocylinder, Euler, R>(bufs, Spherocylinder::new(alpha), &params, start, f)
+        }
+        (false, Integrator::Heun) => {
+            go::<Spherocylinder, Heun, R>(bufs, Spherocylinder::new(alpha), &params, start, f)
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! shearsim: the std shell around `shearsim-core`: scene files, the run driver, MCAP traces.
+//!
+//! The binary (`src/main.rs`) is a thin clap front end over this library.
+
+pub mod engine;
+pub mod run;
+pub mod scene;
+pub mod trace;

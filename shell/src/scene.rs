@@ -1,0 +1,436 @@
+//! Scene files: the plain-data description of one run, read from TOML.
+//!
+//! Unknown keys are errors (a typo must never silently fall back to a default), and every value
+//! is range-checked with a message naming the field and its allowed values.
+
+use std::fmt;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// A scene as written in its TOML file.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Free text shown in traces and summaries.
+    #[serde(default)]
+    pub description: String,
+    pub particles: Particles,
+    pub flow: Flow,
+    pub run: Run,
+    #[serde(default)]
+    pub neighbours: Neighbours,
+    #[serde(default)]
+    pub output: Output,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Particles {
+    /// Number of particles, >= 2.
+    pub n: usize,
+    /// Asphericity alpha = A / D >= 0 (0: disks).
+    pub alpha: f64,
+    /// Packing fraction, 0 < phi < 1.
+    pub phi: f64,
+    #[serde(default)]
+    pub shape: Shape,
+    #[serde(default)]
+    pub composition: Composition,
+    /// Big/small size ratio (1.4 in the paper).
+    #[serde(default = "default_size_ratio")]
+    pub size_ratio: f64,
+}
+
+fn default_size_ratio() -> f64 {
+    shearsim_core::init::SIZE_RATIO
+}
+
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Shape {
+    /// 2D spherocylinders; alpha = 0 runs the disk kernel.
+    #[default]
+    Spherocylinder,
+}
+
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Composition {
+    /// Small and big alternating by index (the paper's 50:50 mixture).
+    #[default]
+    Alternating,
+    /// All small.
+    Monodisperse,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Flow {
+    pub kind: FlowKind,
+    /// Strain rate gdot (simple shear), >= 0. Ignored for `none`.
+    #[serde(default)]
+    pub rate: f64,
+}
+
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum FlowKind {
+    /// Lees-Edwards simple shear, v = gdot y x.
+    SimpleShear,
+    /// No flow: relaxation of a packing in a fixed periodic box.
+    None,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Run {
+    /// Time step in units of t0.
+    #[serde(default = "default_dt")]
+    pub dt: f64,
+    #[serde(default)]
+    pub integrator: Integrator,
+    /// Seed of the initial configuration.
+    pub seed: u64,
+    /// Total strain to run (simple shear); exclusive with `steps`.
+    pub strain: Option<f64>,
+    /// Total number of steps; exclusive with `strain`.
+    pub steps: Option<u64>,
+    /// Strain of the initial transient left out of the averages; exclusive with `transient_steps`.
+    pub transient: Option<f64>,
+    /// Steps of the initial transient left out of the averages.
+    pub transient_steps: Option<u64>,
+}
+
+fn default_dt() -> f64 {
+    0.02
+}
+
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Integrator {
+    Euler,
+    /// The paper's integrator.
+    #[default]
+    Heun,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Neighbours {
+    /// Skin of the neighbour list, in units of D_s. Changes speed, never results.
+    #[serde(default = "default_skin")]
+    pub skin: f64,
+    /// Smallest cell size (0: the list range). Changes speed, never results.
+    #[serde(default)]
+    pub cell_size: f64,
+    /// Capacity of the half neighbour list, pairs per particle (default: estimated from density).
+    pub pairs_per_particle: Option<f64>,
+}
+
+fn default_skin() -> f64 {
+    0.3
+}
+
+impl Default for Neighbours {
+    fn default() -> Self {
+        Neighbours {
+            skin: default_skin(),
+            cell_size: 0.0,
+            pairs_per_particle: None,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Output {
+    /// Steps between samples of the observables; exclusive with `every_strain`.
+    pub every: Option<u64>,
+    /// Strain between samples (rounded to whole steps).
+    pub every_strain: Option<f64>,
+    /// Samples between records of the full state hash.
+    #[serde(default = "default_hash_every")]
+    pub hash_every: u64,
+}
+
+fn default_hash_every() -> u64 {
+    10
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Output {
+            every: None,
+            every_strain: None,
+            hash_every: default_hash_every(),
+        }
+    }
+}
+
+/// A scene that cannot be used, with what is wrong and what is allowed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneError(pub String);
+
+impl fmt::Display for SceneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for SceneError {}
+
+fn bad(field: &str, value: impl fmt::Display, allowed: &str) -> SceneError {
+    SceneError(format!(
+        "scene field {field} = {value} is not allowed: {allowed}"
+    ))
+}
+
+/// Default number of samples in a run when the scene gives no cadence.
+const DEFAULT_SAMPLES: u64 = 2000;
+
+impl Scene {
+    /// Parses and validates a scene from TOML text.
+    pub fn from_toml(text: &str) -> Result<Scene, SceneError> {
+        let scene: Scene =
+            toml::from_str(text).map_err(|e| SceneError(format!("scene file: {e}")))?;
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// Reads, parses and validates a scene file.
+    pub fn from_file(path: &Path) -> Result<Scene, SceneError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SceneError(format!("cannot read scene file {}: {e}", path.display())))?;
+        Scene::from_toml(&text).map_err(|e| SceneError(format!("{}: {}", path.display(), e.0)))
+    }
+
+    /// The shear rate driving the box (0 without flow).
+    pub fn gdot(&self) -> f64 {
+        match self.flow.kind {
+            FlowKind::SimpleShear => self.flow.rate,
+            FlowKind::None => 0.0,
+        }
+    }
+
+    fn strain_per_step(&self) -> f64 {
+        self.gdot() * self.run.dt
+    }
+
+    /// Whole steps covering a strain (rounded up).
+    fn steps_for_strain(&self, strain: f64) -> u64 {
+        let k = strain / self.strain_per_step();
+        // A strain that is a whole number of steps up to rounding is that number, not one more.
+        let r = k.round();
+        if (k - r).abs() <= 1e-9 * r.max(1.0) {
+            r as u64
+        } else {
+            k.ceil() as u64
+        }
+    }
+
+    /// Total steps of the run.
+    pub fn total_steps(&self) -> u64 {
+        match (self.run.steps, self.run.strain) {
+            (Some(s), _) => s,
+            (None, Some(g)) => self.steps_for_strain(g),
+            (None, None) => 0,
+        }
+    }
+
+    /// The first step whose sample enters the run averages.
+    pub fn transient_steps(&self) -> u64 {
+        match (self.run.transient_steps, self.run.transient) {
+            (Some(s), _) => s,
+            (None, Some(g)) if g > 0.0 => self.steps_for_strain(g),
+            _ => 0,
+        }
+    }
+
+    /// Steps between samples.
+    pub fn sample_every(&self) -> u64 {
+        match (self.output.every, self.output.every_strain) {
+            (Some(k), _) => k,
+            (None, Some(g)) => self.steps_for_strain(g).max(1),
+            (None, None) => (self.total_steps() / DEFAULT_SAMPLES).max(1),
+        }
+    }
+
+    /// Checks every value; the error names the field and what is allowed.
+    pub fn validate(&self) -> Result<(), SceneError> {
+        let p = &self.particles;
+        if p.n < 2 {
+            return Err(bad("particles.n", p.n, "an integer >= 2"));
+        }
+        if p.n > u32::MAX as usize / 2 {
+            return Err(bad("particles.n", p.n, "at most 2147483647"));
+        }
+        if !(p.alpha >= 0.0 && p.alpha.is_finite()) {
+            return Err(bad(
+                "particles.alpha",
+                p.alpha,
+                "a finite value >= 0 (0: disks)",
+            ));
+        }
+        if !(p.phi > 0.0 && p.phi < 1.0) {
+            return Err(bad("particles.phi", p.phi, "0 < phi < 1"));
+        }
+        if !(p.size_ratio >= 1.0 && p.size_ratio.is_finite()) {
+            return Err(bad(
+                "particles.size_ratio",
+                p.size_ratio,
+                "a finite value >= 1",
+            ));
+        }
+        match self.flow.kind {
+            FlowKind::SimpleShear => {
+                if !(self.flow.rate > 0.0 && self.flow.rate.is_finite()) {
+                    return Err(bad(
+                        "flow.rate",
+                        self.flow.rate,
+                        "a finite value > 0 for simple_shear (use kind = \"none\" for no flow)",
+                    ));
+                }
+            }
+            FlowKind::None => {}
+        }
+        let r = &self.run;
+        if !(r.dt > 0.0 && r.dt.is_finite()) {
+            return Err(bad("run.dt", r.dt, "a finite value > 0"));
+        }
+        let sheared = self.gdot() > 0.0;
+        match (r.strain, r.steps) {
+            (Some(_), Some(_)) => {
+                return Err(SceneError(
+                    "scene fields run.strain and run.steps exclude each other: give one".into(),
+                ))
+            }
+            (None, None) => {
+                return Err(SceneError(
+                    "scene needs the run length: run.strain (sheared) or run.steps".into(),
+                ))
+            }
+            (Some(g), None) => {
+                if !sheared {
+                    return Err(bad(
+                        "run.strain",
+                        g,
+                        "only with flow.kind = \"simple_shear\"; use run.steps",
+                    ));
+                }
+                if !(g > 0.0 && g.is_finite()) {
+                    return Err(bad("run.strain", g, "a finite value > 0"));
+                }
+            }
+            (None, Some(s)) => {
+                if s == 0 {
+                    return Err(bad("run.steps", s, "an integer >= 1"));
+                }
+            }
+        }
+        match (r.transient, r.transient_steps) {
+            (Some(_), Some(_)) => return Err(SceneError(
+                "scene fields run.transient and run.transient_steps exclude each other: give one"
+                    .into(),
+            )),
+            (Some(g), None) => {
+                if !sheared {
+                    return Err(bad(
+                        "run.transient",
+                        g,
+                        "only with simple shear; use run.transient_steps",
+                    ));
+                }
+                if !(g >= 0.0 && g.is_finite()) {
+                    return Err(bad("run.transient", g, "a finite value >= 0"));
+                }
+            }
+            _ => {}
+        }
+        if self.transient_steps() >= self.total_steps() {
+            return Err(SceneError(format!(
+                "scene transient ({} steps) is not shorter than the run ({} steps): nothing would be averaged",
+                self.transient_steps(),
+                self.total_steps()
+            )));
+        }
+        let nb = &self.neighbours;
+        if !(nb.skin > 0.0 && nb.skin.is_finite()) {
+            return Err(bad("neighbours.skin", nb.skin, "a finite value > 0"));
+        }
+        if !(nb.cell_size >= 0.0 && nb.cell_size.is_finite()) {
+            return Err(bad(
+                "neighbours.cell_size",
+                nb.cell_size,
+                "a finite value >= 0 (0: the list range)",
+            ));
+        }
+        if let Some(c) = nb.pairs_per_particle {
+            if !(c > 0.0 && c.is_finite()) {
+                return Err(bad(
+                    "neighbours.pairs_per_particle",
+                    c,
+                    "a finite value > 0",
+                ));
+            }
+        }
+        let o = &self.output;
+        match (o.every, o.every_strain) {
+            (Some(_), Some(_)) => return Err(SceneError(
+                "scene fields output.every and output.every_strain exclude each other: give one"
+                    .into(),
+            )),
+            (Some(0), None) => return Err(bad("output.every", 0, "an integer >= 1")),
+            (None, Some(g)) => {
+                if !sheared {
+                    return Err(bad(
+                        "output.every_strain",
+                        g,
+                        "only with simple shear; use output.every",
+                    ));
+                }
+                if !(g > 0.0 && g.is_finite()) {
+                    return Err(bad("output.every_strain", g, "a finite value > 0"));
+                }
+            }
+            _ => {}
+        }
+        if o.hash_every == 0 {
+            return Err(bad(
+                "output.hash_every",
+                0,
+                "an integer >= 1 (samples between state hashes)",
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+[particles]
+n = 64
+alpha = 1.0
+phi = 0.8
+[flow]
+kind = "simple_shear"
+rate = 1e-3
+[run]
+seed = 3
+strain = 1.0
+transient = 0.5
+"#;
+
+    #[test]
+    fn a_good_scene_parses_with_defaults() {
+        let s = Scene::from_toml(GOOD).unwrap();
+        assert_eq!(s.run.dt, 0.02);
+        assert_eq!(s.run.integrator, Integrator::Heun);
+        assert_eq!(s.total_steps(), 50_000);
+        assert_eq!(s.transient_steps(), 25_000);
+        assert_eq!(s.sample_every(), 25);
+    }
+}
