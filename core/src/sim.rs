@@ -347,8 +347,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         unreachable!("the loop returns on its last round")
     }
 
-    /// Elastic forces and torques at the current columns, then the velocities V(q) into vx, vy, w.
-    fn evaluate<O: PairObserver>(
+    /// Elastic forces and torques at the current columns, accumulated into vx, vy, w.
+    fn accumulate_forces<O: PairObserver>(
         &mut self,
         bx: &LeesEdwards,
         strain: f64,
@@ -373,9 +373,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
         fx.fill(0.0);
         fy.fill(0.0);
-        if K::TORQUES {
-            tau.fill(0.0);
-        }
+        tau.fill(0.0);
         let (row_start, nbrs) = self.list.rows();
         for i in 0..n {
             let (xi, yi, di) = (x[i], y[i], dia[i]);
@@ -406,6 +404,29 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 tau[i] = ti;
             }
         }
+        Ok(())
+    }
+
+    /// Elastic forces, torques and pair statistics of the current state, without advancing
+    /// (for tests and diagnostics): (F_x, F_y, tau) per particle.
+    pub fn forces(&mut self) -> Result<(&[f64], &[f64], &[f64], ContactStats), Error> {
+        let bx = self.box_at(self.header.le_offset);
+        let mut stats = ContactStats::default();
+        self.accumulate_forces(&bx, self.header.strain, &mut stats)?;
+        Ok((&*self.vx, &*self.vy, &*self.w, stats))
+    }
+
+    /// Elastic forces and torques at the current columns, then the velocities V(q) into vx, vy, w.
+    fn evaluate<O: PairObserver>(
+        &mut self,
+        bx: &LeesEdwards,
+        strain: f64,
+        obs: &mut O,
+    ) -> Result<(), Error> {
+        self.accumulate_forces(bx, strain, obs)?;
+        let n = self.n();
+        let (x, y, ux, uy) = (&*self.cols.x, &*self.cols.y, &*self.cols.ux, &*self.cols.uy);
+        let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
         // Velocities against the host, in place.
         let (flow, host) = (&self.flow, &self.host);
         let mut check = 0.0;
@@ -454,7 +475,14 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
 
     /// Advances one step.
     pub fn step(&mut self) -> Result<(), Error> {
-        self.advance(&mut NoObserver)
+        self.step_with(&mut NoObserver)
+    }
+
+    /// Advances one step, showing every overlapping pair of its first stage (the configuration it
+    /// starts from) to `obs`.
+    pub fn step_with<O: PairObserver>(&mut self, obs: &mut O) -> Result<(), Error> {
+        let mut unused = 0.0;
+        self.advance_with(obs, &mut unused)
     }
 
     /// Advances one step and returns the sample of the configuration it started from.
@@ -519,11 +547,6 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             n,
             volume,
         }
-    }
-
-    fn advance(&mut self, obs: &mut NoObserver) -> Result<(), Error> {
-        let mut unused = 0.0;
-        self.advance_with(obs, &mut unused)
     }
 
     /// One step of the scheme; the first stage is observed by `obs`, and with an active observer

@@ -1,1 +1,102 @@
+//! Helpers shared by the end-to-end and physics tests: owned buffers for a core simulation, and
+//! the `shearsim` binary built in a chosen profile.
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+
+use shearsim_core::contact::PairKernel;
+use shearsim_core::sim::{Layout, Params, Scheme, Sim};
+use shearsim_core::state::{ColumnsMut, Header};
+
+/// Buffers of a test simulation of `n` particles in an `l` x `l` box.
+pub struct Owned {
+    pub header: Header,
+    pub arena: Vec<f64>,
+    pub scratch: Vec<f64>,
+    pub lists: Vec<u32>,
+    pub layout: Layout,
+}
+
+impl Owned {
+    /// Diameters from `diameters`; positions and orientations zero (set them through `columns`).
+    pub fn new<S: Scheme>(l: f64, alpha: f64, diameters: &[f64]) -> Owned {
+        let n = diameters.len();
+        let layout = Layout::new::<S>(n, 4096, 64 * n + 64);
+        let mut arena = vec![0.0; layout.arena];
+        {
+            let c = ColumnsMut::split(&mut arena, n).unwrap();
+            c.diameter.copy_from_slice(diameters);
+            c.ux.fill(1.0);
+        }
+        Owned {
+            header: Header::new_2d(n, l, alpha, 0),
+            arena,
+            scratch: vec![0.0; layout.scratch],
+            lists: vec![0; layout.lists],
+            layout,
+        }
+    }
+
+    pub fn columns(&mut self) -> ColumnsMut<'_> {
+        let n = self.header.n as usize;
+        ColumnsMut::split(&mut self.arena, n).unwrap()
+    }
+
+    pub fn sim<K: PairKernel, S: Scheme>(&mut self, kernel: K, params: &Params) -> Sim<'_, K, S> {
+        Sim::new(
+            &mut self.header,
+            &mut self.arena,
+            &mut self.scratch,
+            &mut self.lists,
+            &self.layout,
+            kernel,
+            params,
+        )
+        .expect("test simulation builds")
+    }
+}
+
+/// The workspace root.
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
+}
+
+static BUILD: Mutex<()> = Mutex::new(());
+
+/// Builds the `shearsim` binary in `profile` ("dev" or "release") and returns its path.
+pub fn shearsim_bin(profile: &str) -> PathBuf {
+    let _guard = BUILD.lock().unwrap_or_else(|e| e.into_inner());
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let status = Command::new(cargo)
+        .current_dir(workspace())
+        .args([
+            "build",
+            "--quiet",
+            "-p",
+            "shearsim",
+            "--bin",
+            "shearsim",
+            "--profile",
+            profile,
+        ])
+        .status()
+        .expect("cargo runs");
+    assert!(status.success(), "building shearsim ({profile}) failed");
+    let dir = if profile == "dev" { "debug" } else { profile };
+    let target = std::env::var("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|_| workspace().join("target"));
+    target.join(dir).join("shearsim")
+}
+
+/// A fresh empty temporary directory for one test.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("shearsim-test-{}-{}", name, std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
