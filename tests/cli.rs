@@ -1,1 +1,218 @@
-// placeholder
+//! The `shearsim` command line end to end: bad scene files are refused with the field named and
+//! nothing written; a good run writes a complete MCAP trace and summary; existing results are
+//! never replaced unasked.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Command, Output};
+
+use shearsim_tests::{shearsim_bin, temp_dir, workspace};
+
+const GOOD: &str = r#"
+[particles]
+n = 64
+alpha = 0.5
+phi = 0.8
+[flow]
+kind = "simple_shear"
+rate = 1e-3
+[run]
+seed = 2
+steps = 450
+[output]
+every = 100
+hash_every = 2
+"#;
+
+fn shearsim(args: &[&str], scene: &Path, out: &Path) -> Output {
+    Command::new(shearsim_bin("dev"))
+        .args(args)
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+fn files_in(dir: &Path) -> Vec<String> {
+    match std::fs::read_dir(dir) {
+        Ok(rd) => rd
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+#[test]
+fn bad_scene_files_name_the_field_and_write_nothing() {
+    let dir = temp_dir("bad-scenes");
+    let cases: [(&str, String, &str); 8] = [
+        ("missing", GOOD.replace("phi = 0.8\n", ""), "phi"),
+        (
+            "phi-zero",
+            GOOD.replace("phi = 0.8", "phi = 0.0"),
+            "particles.phi",
+        ),
+        (
+            "phi-one",
+            GOOD.replace("phi = 0.8", "phi = 1.0"),
+            "particles.phi",
+        ),
+        (
+            "alpha-negative",
+            GOOD.replace("alpha = 0.5", "alpha = -0.1"),
+            "particles.alpha",
+        ),
+        (
+            "one-particle",
+            GOOD.replace("n = 64", "n = 1"),
+            "particles.n",
+        ),
+        (
+            "unknown-key",
+            GOOD.replace("phi = 0.8", "phi = 0.8\ncolour = \"red\""),
+            "colour",
+        ),
+        (
+            "dt-negative",
+            GOOD.replace("seed = 2", "seed = 2\ndt = -0.01"),
+            "run.dt",
+        ),
+        (
+            "bad-integrator",
+            GOOD.replace("seed = 2", "seed = 2\nintegrator = \"leapfrog\""),
+            "heun",
+        ),
+    ];
+    for (name, text, field) in cases {
+        let scene = dir.join(format!("{name}.toml"));
+        std::fs::write(&scene, text).unwrap();
+        let out_dir = dir.join(format!("out-{name}"));
+        let out = shearsim(&["run"], &scene, &out_dir);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{name}: accepted");
+        assert!(
+            err.contains(field),
+            "{name}: error does not name {field}: {err}"
+        );
+        assert!(
+            files_in(&out_dir).is_empty(),
+            "{name}: wrote {:?}",
+            files_in(&out_dir)
+        );
+    }
+}
+
+#[test]
+fn a_run_writes_a_complete_trace_and_summary() {
+    let dir = temp_dir("good-run");
+    let scene = dir.join("good.toml");
+    std::fs::write(&scene, GOOD).unwrap();
+    let out_dir = dir.join("out");
+    let out = shearsim(&["run"], &scene, &out_dir);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for needle in [
+        "S2 (ordering tensor)",
+        "ns per particle-step",
+        "steps/s",
+        "final state hash",
+    ] {
+        assert!(stdout.contains(needle), "summary lacks {needle}:\n{stdout}");
+    }
+    let mut names = files_in(&out_dir);
+    names.sort();
+    assert_eq!(names, ["summary.json", "trace.mcap"]);
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let hash = summary["final_hash"].as_str().unwrap().to_string();
+    assert!(stdout.contains(&hash));
+
+    // The trace: every observable channel holds one message per sample (steps 0, 100, ..., 400),
+    // the hash channel one per 2 samples plus the start and the end.
+    let bytes = std::fs::read(out_dir.join("trace.mcap")).unwrap();
+    let mut counts: BTreeMap<String, usize> = BTreeMap::new();
+    let mut last_hash = String::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.message_encoding, "json");
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        if m.channel.topic == "/state/hash" {
+            last_hash = v["hash"].as_str().unwrap().to_string();
+        }
+        *counts.entry(m.channel.topic.clone()).or_default() += 1;
+    }
+    for &(topic, _, _) in shearsim::trace::CHANNELS {
+        let want = if topic == "/state/hash" { 4 } else { 5 };
+        assert_eq!(
+            counts.get(topic).copied(),
+            Some(want),
+            "{topic}: {counts:?}"
+        );
+    }
+    assert_eq!(
+        last_hash, hash,
+        "the last recorded hash is the final state's"
+    );
+    let summary_section = mcap::Summary::read(&bytes)
+        .unwrap()
+        .expect("indexed summary");
+    assert!(summary_section
+        .attachment_indexes
+        .iter()
+        .any(|a| a.name == "scene.toml"));
+}
+
+#[test]
+fn existing_results_are_not_replaced_without_force() {
+    let dir = temp_dir("no-clobber");
+    let scene = dir.join("good.toml");
+    std::fs::write(&scene, GOOD).unwrap();
+    let out_dir = dir.join("out");
+    assert!(shearsim(&["run"], &scene, &out_dir).status.success());
+    let before = std::fs::read(out_dir.join("trace.mcap")).unwrap();
+    let again = shearsim(&["run", "--seed", "3"], &scene, &out_dir);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--force"));
+    assert_eq!(std::fs::read(out_dir.join("trace.mcap")).unwrap(), before);
+    let forced = shearsim(&["run", "--seed", "3", "--force"], &scene, &out_dir);
+    assert!(forced.status.success());
+    assert_ne!(std::fs::read(out_dir.join("trace.mcap")).unwrap(), before);
+}
+
+#[test]
+fn help_explains_every_option() {
+    let out = Command::new(shearsim_bin("dev"))
+        .args(["run", "--help"])
+        .output()
+        .unwrap();
+    let help = String::from_utf8_lossy(&out.stdout);
+    for flag in [
+        "--out",
+        "--steps",
+        "--strain",
+        "--seed",
+        "--transient",
+        "--force",
+        "--no-trace",
+        "--quiet",
+    ] {
+        assert!(help.contains(flag), "run --help lacks {flag}");
+    }
+    let top = Command::new(shearsim_bin("dev"))
+        .arg("--help")
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&top.stdout).contains("run"));
+    // The shipped scenes all parse.
+    for entry in std::fs::read_dir(workspace().join("fixtures/scenes")).unwrap() {
+        let p = entry.unwrap().path();
+        shearsim::scene::Scene::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    }
+}

@@ -214,7 +214,8 @@ fn newtons_third_law_is_exact_in_the_engine() {
             cell_size: 0.0,
         };
         let mut sim = o.sim::<_, Euler>(Spherocylinder::new(alpha), &params);
-        let (fx, fy, tau, stats) = sim.forces().unwrap();
+        let f = sim.forces().unwrap();
+        let (fx, fy, tau, stats) = (f.fx, f.fy, f.tau, f.stats);
         if stats.contacts == 0 {
             continue;
         }

@@ -29,7 +29,8 @@ fn pair(offset: f64, p0: (f64, f64), p1: (f64, f64), th: (f64, f64)) -> ([f64; 6
         cell_size: 0.0,
     };
     let mut sim = o.sim::<_, Euler>(Spherocylinder::new(alpha), &params);
-    let (fx, fy, tau, stats) = sim.forces().unwrap();
+    let f = sim.forces().unwrap();
+    let (fx, fy, tau, stats) = (f.fx, f.fy, f.tau, f.stats);
     (
         [fx[0], fy[0], tau[0], fx[1], fy[1], tau[1]],
         stats.energy,

@@ -33,6 +33,14 @@ impl PairObserver for Pairs {
     }
 }
 
+/// What one step saw: energy and overlapping pairs at its start, orientations before and after.
+struct StepRecord {
+    energy: f64,
+    pairs: Vec<(usize, usize)>,
+    before: Vec<(f64, f64)>,
+    after: Vec<(f64, f64)>,
+}
+
 struct Outcome {
     first: f64,
     last: f64,
@@ -58,8 +66,7 @@ fn relax<K: PairKernel>(kernel: K, alpha: f64, phi: f64, dt: f64, steps: usize) 
         let c = s.columns();
         c.ux.iter().zip(c.uy).map(|(&a, &b)| (a, b)).collect()
     };
-    // (energy, pairs, orientations before, orientations after) of the previous step.
-    let mut prev: Option<(f64, Vec<(usize, usize)>, Vec<(f64, f64)>, Vec<(f64, f64)>)> = None;
+    let mut prev: Option<StepRecord> = None;
     let (mut first, mut rises, mut at_kinks) = (f64::NAN, 0, 0);
     let mut last = f64::NAN;
     for k in 0..steps {
@@ -70,7 +77,13 @@ fn relax<K: PairKernel>(kernel: K, alpha: f64, phi: f64, dt: f64, steps: usize) 
         if k == 0 {
             first = obs.energy;
         }
-        if let Some((e_prev, pairs, u0, u1)) = &prev {
+        if let Some(StepRecord {
+            energy: e_prev,
+            pairs,
+            before: u0,
+            after: u1,
+        }) = &prev
+        {
             let slack = 2.0 * pairs.len().max(1) as f64 * f64::EPSILON * e_prev;
             if obs.energy > e_prev + slack {
                 rises += 1;
@@ -88,7 +101,12 @@ fn relax<K: PairKernel>(kernel: K, alpha: f64, phi: f64, dt: f64, steps: usize) 
             }
         }
         last = obs.energy;
-        prev = Some((obs.energy, obs.pairs, before, after));
+        prev = Some(StepRecord {
+            energy: obs.energy,
+            pairs: obs.pairs,
+            before,
+            after,
+        });
     }
     Outcome {
         first,

@@ -96,6 +96,40 @@ impl<const Q: usize, const B: usize> Blocks<Q, B> {
         m
     }
 
+    /// Samples per complete block.
+    pub fn block_len(&self) -> u64 {
+        self.block_len
+    }
+
+    /// Lag-1 autocorrelation of the block means of quantity `q` (NaN with fewer than 3 blocks).
+    /// Near 0 when blocks are longer than the correlation time; clearly positive (above about
+    /// 2 / sqrt(blocks)) when the error bars underestimate.
+    pub fn lag1_autocorrelation(&self, q: usize) -> f64 {
+        let nb = self.sums.len();
+        if nb < 3 {
+            return f64::NAN;
+        }
+        let len = self.block_len as f64;
+        let mut mean = 0.0;
+        for b in self.sums.iter() {
+            mean += b[q] / len;
+        }
+        mean /= nb as f64;
+        let (mut c0, mut c1) = (0.0, 0.0);
+        for k in 0..nb {
+            let a = self.sums[k][q] / len - mean;
+            c0 += a * a;
+            if k + 1 < nb {
+                c1 += a * (self.sums[k + 1][q] / len - mean);
+            }
+        }
+        if c0 > 0.0 {
+            c1 / c0
+        } else {
+            0.0
+        }
+    }
+
     /// Mean of quantity `q` and the standard error of its block means.
     pub fn mean(&self, q: usize) -> Estimate {
         self.jackknife(|m| m[q])
@@ -176,6 +210,11 @@ pub struct RunAverages {
 pub struct Summary {
     pub samples: u64,
     pub blocks: usize,
+    /// Samples per block.
+    pub block_len: u64,
+    /// The largest lag-1 autocorrelation of the block means of S2, p and sigma: above about
+    /// 2 / sqrt(blocks) the blocks are shorter than the correlation time and errors underestimate.
+    pub block_correlation: f64,
     /// Largest eigenvalue of the run-averaged ordering tensor, |(<c>, <s>)|.
     pub s2_tensor: Estimate,
     /// Director of the run-averaged ordering tensor, atan2(<s>, <c>)/2.
@@ -216,7 +255,7 @@ impl RunAverages {
     /// (the instantaneous value for the first sample).
     pub fn push(&mut self, s: &Sample) -> f64 {
         let rotation = match self.previous {
-            Some((angle, time)) if s.time > time => {
+            Some((angle, time)) if s.time > time && self.gdot > 0.0 => {
                 -(s.angle_sum - angle) / (s.n as f64 * self.gdot * (s.time - time))
             }
             _ => s.omega,
@@ -252,9 +291,15 @@ impl RunAverages {
         let m = b.means();
         let s2_var = m[q::S2_SQ] - m[q::S2] * m[q::S2];
         let gdot = self.gdot;
+        let block_correlation = [q::S2, q::PRESSURE, q::SHEAR]
+            .iter()
+            .map(|&k| b.lag1_autocorrelation(k))
+            .fold(f64::NAN, |a, x| if x > a || a.is_nan() { x } else { a });
         Summary {
             samples: b.count(),
             blocks: b.complete_blocks(),
+            block_len: b.block_len(),
+            block_correlation,
             s2_tensor: b.jackknife(|m| libm::sqrt(m[q::C] * m[q::C] + m[q::S] * m[q::S])),
             th2_tensor: b.jackknife(|m| 0.5 * libm::atan2(m[q::S], m[q::C])),
             s2_mean: b.mean(q::S2),
@@ -264,7 +309,14 @@ impl RunAverages {
             pressure: b.mean(q::PRESSURE),
             shear_stress: b.mean(q::SHEAR),
             mu: b.jackknife(|m| m[q::SHEAR] / m[q::PRESSURE]),
-            eta_p: b.jackknife(|m| m[q::PRESSURE] / gdot),
+            eta_p: if gdot > 0.0 {
+                b.jackknife(|m| m[q::PRESSURE] / gdot)
+            } else {
+                Estimate {
+                    mean: f64::NAN,
+                    error: f64::NAN,
+                }
+            },
             energy: b.mean(q::ENERGY),
             z: b.mean(q::Z),
             max_overlap: self.max_overlap,
@@ -290,6 +342,28 @@ mod tests {
         assert!((e.mean - 0.5).abs() < 1e-3);
         assert_eq!(b.complete_blocks(), 32);
         assert!(e.error > 0.0 && e.error < 5.0 * libm::sqrt(1.0 / 12.0 / n as f64) + 1e-3);
+    }
+
+    #[test]
+    fn lag1_autocorrelation_sees_correlated_blocks() {
+        // A slow sine: neighbouring blocks of 4 samples are strongly correlated.
+        let mut b: Blocks<1, 64> = Blocks::new();
+        for k in 0..256 {
+            b.push([libm::sin(k as f64 * 0.01)]);
+        }
+        // Above the 2 / sqrt(blocks) threshold at which the run summary warns.
+        let threshold = 2.0 / libm::sqrt(b.complete_blocks() as f64);
+        assert!(
+            b.lag1_autocorrelation(0) > threshold,
+            "{}",
+            b.lag1_autocorrelation(0)
+        );
+        // Alternating single-sample blocks (62 of them, before any merge): anti-correlated.
+        let mut b: Blocks<1, 64> = Blocks::new();
+        for k in 0..62 {
+            b.push([if k % 2 == 0 { 1.0 } else { -1.0 }]);
+        }
+        assert!(b.lag1_autocorrelation(0) < -0.9);
     }
 
     #[test]

@@ -110,6 +110,14 @@ impl Params {
     }
 }
 
+/// Elastic forces and torques of every particle, with the pair statistics, from [`Sim::forces`].
+pub struct Forces<'s> {
+    pub fx: &'s [f64],
+    pub fy: &'s [f64],
+    pub tau: &'s [f64],
+    pub stats: ContactStats,
+}
+
 /// The simulation of one scene.
 pub struct Sim<'a, K: PairKernel, S: Scheme> {
     header: &'a mut Header,
@@ -409,11 +417,16 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
 
     /// Elastic forces, torques and pair statistics of the current state, without advancing
     /// (for tests and diagnostics): (F_x, F_y, tau) per particle.
-    pub fn forces(&mut self) -> Result<(&[f64], &[f64], &[f64], ContactStats), Error> {
+    pub fn forces(&mut self) -> Result<Forces<'_>, Error> {
         let bx = self.box_at(self.header.le_offset);
         let mut stats = ContactStats::default();
         self.accumulate_forces(&bx, self.header.strain, &mut stats)?;
-        Ok((&*self.vx, &*self.vy, &*self.w, stats))
+        Ok(Forces {
+            fx: self.vx,
+            fy: self.vy,
+            tau: self.w,
+            stats,
+        })
     }
 
     /// Elastic forces and torques at the current columns, then the velocities V(q) into vx, vy, w.

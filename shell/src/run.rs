@@ -250,7 +250,9 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
 }
 
 fn pm(e: Estimate) -> String {
-    if e.error.is_nan() {
+    if e.mean.is_nan() {
+        format!("{:>12}", "n/a")
+    } else if e.error.is_nan() {
         format!("{:>12.6}", e.mean)
     } else {
         format!("{:>12.6} +- {:.2e}", e.mean, e.error)
@@ -274,10 +276,11 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     );
     let _ = writeln!(
         out,
-        "averages over {} samples after {} transient steps ({} complete blocks for the errors):",
+        "averages over {} samples after {} transient steps (errors from {} blocks of {} samples):",
         s.samples,
         scene.transient_steps(),
-        s.blocks
+        s.blocks,
+        s.block_len
     );
     let rows: [(&str, String); 14] = [
         ("S2 (ordering tensor)", pm(s.s2_tensor)),
@@ -297,6 +300,15 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     ];
     for (name, value) in rows {
         let _ = writeln!(out, "  {name:<24}{value}");
+    }
+    let threshold = 2.0 / (s.blocks as f64).sqrt();
+    if s.blocks < 16 || s.block_correlation > threshold {
+        let _ = writeln!(
+            out,
+            "  warning: blocks of {} samples are too short or too few for reliable error bars \
+             ({} blocks, lag-1 autocorrelation of block means {:.2} > {:.2}): run longer",
+            s.block_len, s.blocks, s.block_correlation, threshold
+        );
     }
     let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s",
         r.steps, r.wall_seconds, r.steps_per_second, r.ns_per_particle_step, r.particle_steps_per_second);
