@@ -129,6 +129,17 @@ impl<'a> NeighbourList<'a> {
         self.reach_max + self.settings.skin
     }
 
+    /// Smallest cell height.
+    pub fn min_cell(&self) -> f64 {
+        self.settings.min_cell
+    }
+
+    /// Changes the smallest cell height (changes no result; used while the box is resized).
+    pub fn set_min_cell(&mut self, min_cell: f64) {
+        self.settings.min_cell = min_cell;
+        self.valid = false;
+    }
+
     /// Forces a rebuild at the next check (after the state was changed from outside).
     pub fn invalidate(&mut self) {
         self.valid = false;

@@ -133,7 +133,26 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     flow: HostFlow,
     host: HostRotation,
     dt: f64,
+    placement: Option<Placement>,
     _scheme: PhantomData<S>,
+}
+
+/// Re-draw rounds stop when the best count of crossings has not improved for this many.
+const PATIENCE: usize = 2000;
+
+/// Spine distance, as a fraction of d, that particles drawn for a later compression keep.
+const COMPRESSION_MARGIN: f64 = 0.2;
+
+/// How an initial configuration was made.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Placement {
+    /// Re-draw rounds until no spine crossed another.
+    pub rounds: usize,
+    /// When the target was too dense to draw without crossings: the packing fraction the
+    /// particles were drawn at, relative to the target (the box was compressed from there).
+    pub drawn_at_fraction: Option<f64>,
+    /// Relaxation steps spent compressing.
+    pub relaxation_steps: u64,
 }
 
 fn split<T>(buf: &mut [T], n: usize) -> (&mut [T], &mut [T]) {
@@ -244,6 +263,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             flow: HostFlow::simple_shear(params.gdot),
             host: HostRotation::new(alpha),
             dt: params.dt,
+            placement: None,
             _scheme: PhantomData,
         })
     }
@@ -284,13 +304,104 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         LeesEdwards::new(self.header.lx, offset)
     }
 
-    /// Draws random centres (overlaps allowed) and uniform random orientations from `seed`,
-    /// re-drawing every particle whose spine crosses a lower-indexed one until none does
-    /// (MODEL.md, hazard 1). Returns the number of re-draw rounds.
-    pub fn place_random(&mut self, seed: u64) -> Result<usize, Error> {
-        const MAX_ROUNDS: usize = 10_000;
+    /// How the initial configuration was made, when [`Sim::place_random`] made it.
+    pub fn placement(&self) -> Option<Placement> {
+        self.placement
+    }
+
+    /// Draws random centres (overlaps allowed, as in the paper) and uniform random orientations
+    /// from `seed`, re-drawing every particle whose spine crosses a lower-indexed one until none
+    /// does (MODEL.md, hazard 1). Where that fails at the target density (long rods, very dense),
+    /// the particles are drawn at a lower packing fraction (halved up to four times) and the box
+    /// is compressed affinely to the target in small steps with overdamped relaxation in between;
+    /// a crossing created on the way is an error.
+    pub fn place_random(&mut self, seed: u64) -> Result<Placement, Error> {
         let mut rng = Pcg64::seed_from_u64(seed);
-        let l = self.header.lx;
+        self.header.seed = seed;
+        let target = self.header.lx;
+        match self.draw_without_crossings(&mut rng, target, PATIENCE, CROSSING_FRACTION) {
+            Ok(rounds) => {
+                let placement = Placement {
+                    rounds,
+                    drawn_at_fraction: None,
+                    relaxation_steps: 0,
+                };
+                self.placement = Some(placement);
+                return Ok(placement);
+            }
+            Err(Error::Placement { .. }) => {}
+            Err(e) => return Err(e),
+        }
+        let mut last = Error::Placement {
+            crossings: 0,
+            rounds: 0,
+        };
+        let mut fraction = 1.0;
+        for _ in 0..4 {
+            fraction *= 0.5;
+            match self.compressed_placement(&mut rng, fraction) {
+                Ok(p) => return Ok(p),
+                Err(e @ Error::Placement { .. }) => last = e,
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last)
+    }
+
+    /// Draws the particles at `fraction` times the target packing fraction (0 < fraction <= 1),
+    /// without crossing spines and with spine distances of at least 0.2 d, then compresses the box
+    /// affinely to the target with relaxation in between (see [`Sim::place_random`]).
+    pub fn place_compressed(&mut self, seed: u64, fraction: f64) -> Result<Placement, Error> {
+        if !(fraction > 0.0 && fraction <= 1.0) {
+            return Err(Error::InvalidParameter {
+                name: "compression fraction",
+                value: fraction,
+                allowed: "0 < fraction <= 1 (the starting packing fraction relative to the target)",
+            });
+        }
+        let mut rng = Pcg64::seed_from_u64(seed);
+        self.header.seed = seed;
+        self.compressed_placement(&mut rng, fraction)
+    }
+
+    fn compressed_placement(&mut self, rng: &mut Pcg64, fraction: f64) -> Result<Placement, Error> {
+        let target = self.header.lx;
+        let min_cell = self.list.min_cell();
+        let l0 = target / libm::sqrt(fraction);
+        // Cells no smaller than the target box would have: the lent cell capacity holds.
+        self.list.set_min_cell(self.list.range() * l0 / target);
+        // Spines keep a margin: nearly crossed spines could be pushed through each other by the
+        // relaxation.
+        let result = self
+            .draw_without_crossings(rng, l0, PATIENCE, COMPRESSION_MARGIN)
+            .and_then(|rounds| {
+                let steps = self.compress(l0, target)?;
+                Ok(Placement {
+                    rounds,
+                    drawn_at_fraction: Some(fraction),
+                    relaxation_steps: steps,
+                })
+            });
+        self.list.set_min_cell(min_cell);
+        self.list.invalidate();
+        self.header.lx = target;
+        self.header.ly = target;
+        let placement = result?;
+        self.placement = Some(placement);
+        Ok(placement)
+    }
+
+    /// Draws every particle in an l x l box and re-draws crossing ones until none cross, giving up
+    /// when `patience` rounds have not lowered the best count of crossings.
+    fn draw_without_crossings(
+        &mut self,
+        rng: &mut Pcg64,
+        l: f64,
+        patience: usize,
+        margin: f64,
+    ) -> Result<usize, Error> {
+        self.header.lx = l;
+        self.header.ly = l;
         let n = self.n();
         let draw = |cols: &mut ColumnsMut<'a>, i: usize, rng: &mut Pcg64| {
             cols.x[i] = (init::uniform(rng) - 0.5) * l;
@@ -301,58 +412,131 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             cols.angle[i] = 0.0;
         };
         for i in 0..n {
-            draw(&mut self.cols, i, &mut rng);
+            draw(&mut self.cols, i, rng);
         }
-        self.header.seed = seed;
-        let bx = self.box_at(self.header.le_offset);
-        let strain = self.header.strain;
-        for round in 0..MAX_ROUNDS {
-            self.list.invalidate();
-            let kernel = self.kernel;
-            self.list
-                .build(&self.cols.view(), &bx, strain, |a, b| kernel.reach(a, b))?;
-            // Mark the higher index of every crossed pair (vx as flags).
-            self.vx.fill(0.0);
-            let mut crossings = 0usize;
-            let cols = self.cols.view();
-            let (row_start, nbrs) = self.list.rows();
-            for i in 0..n {
-                let ui = DVec2::new(cols.ux[i], cols.uy[i]);
-                for &j in &nbrs[row_start[i] as usize..row_start[i + 1] as usize] {
-                    let j = j as usize;
-                    let (dx, dy) = bx.separation(cols.x[i], cols.y[i], cols.x[j], cols.y[j]);
-                    let uj = DVec2::new(cols.ux[j], cols.uy[j]);
-                    if let Some(c) = self.kernel.contact(
-                        DVec2::new(dx, dy),
-                        ui,
-                        uj,
-                        cols.diameter[i],
-                        cols.diameter[j],
-                    ) {
-                        if c.r <= CROSSING_FRACTION * c.d {
-                            self.vx[j] = 1.0;
-                            crossings += 1;
-                        }
-                    }
-                }
-            }
+        let (mut best, mut best_round) = (usize::MAX, 0);
+        for round in 0.. {
+            let crossings = self.mark_crossings(margin)?;
             if crossings == 0 {
                 self.list.invalidate();
                 return Ok(round);
             }
-            if round + 1 == MAX_ROUNDS {
+            if crossings < best {
+                (best, best_round) = (crossings, round);
+            } else if round - best_round >= patience {
                 return Err(Error::Placement {
                     crossings,
-                    rounds: MAX_ROUNDS,
+                    rounds: round + 1,
                 });
             }
             for i in 0..n {
                 if self.vx[i] != 0.0 {
-                    draw(&mut self.cols, i, &mut rng);
+                    draw(&mut self.cols, i, rng);
                 }
             }
         }
-        unreachable!("the loop returns on its last round")
+        unreachable!("the loop over rounds only ends by returning")
+    }
+
+    /// Counts pairs whose spines are closer than `margin` d (crossed, for CROSSING_FRACTION) and
+    /// flags the higher index of each in vx.
+    fn mark_crossings(&mut self, margin: f64) -> Result<usize, Error> {
+        let bx = self.box_at(self.header.le_offset);
+        let strain = self.header.strain;
+        self.list.invalidate();
+        let kernel = self.kernel;
+        self.list
+            .build(&self.cols.view(), &bx, strain, |a, b| kernel.reach(a, b))?;
+        self.vx.fill(0.0);
+        let mut crossings = 0usize;
+        let cols = self.cols.view();
+        let (row_start, nbrs) = self.list.rows();
+        for i in 0..self.n() {
+            let ui = DVec2::new(cols.ux[i], cols.uy[i]);
+            for &j in &nbrs[row_start[i] as usize..row_start[i + 1] as usize] {
+                let j = j as usize;
+                let (dx, dy) = bx.separation(cols.x[i], cols.y[i], cols.x[j], cols.y[j]);
+                let uj = DVec2::new(cols.ux[j], cols.uy[j]);
+                if let Some(c) = kernel.contact(
+                    DVec2::new(dx, dy),
+                    ui,
+                    uj,
+                    cols.diameter[i],
+                    cols.diameter[j],
+                ) {
+                    if c.r <= margin * c.d {
+                        self.vx[j] = 1.0;
+                        crossings += 1;
+                    }
+                }
+            }
+        }
+        Ok(crossings)
+    }
+
+    /// Shrinks the box from l0 to `target` affinely, relaxing without flow after each shrink
+    /// until no overlap exceeds `COMPRESSION_OVERLAP` (at most `RELAX_CAP` steps a stage). Each
+    /// shrink moves neighbours by at most 1% of a small diameter relative to each other.
+    /// Returns the number of relaxation steps; the clock and the strain are reset afterwards.
+    fn compress(&mut self, l0: f64, target: f64) -> Result<u64, Error> {
+        const RELAX_CAP: u64 = 5000;
+        const COMPRESSION_OVERLAP: f64 = 0.25;
+        let flow = self.flow;
+        self.flow = HostFlow::simple_shear(0.0);
+        let range = self.list.range();
+        let shrink = 0.01 / range;
+        let mut l = l0;
+        let mut steps = 0;
+        let mut result = Ok(());
+        'stages: while l > target {
+            let next = if l * (1.0 - shrink) > target {
+                l * (1.0 - shrink)
+            } else {
+                target
+            };
+            let f = next / l;
+            for i in 0..self.n() {
+                self.cols.x[i] *= f;
+                self.cols.y[i] *= f;
+            }
+            l = next;
+            self.header.lx = l;
+            self.header.ly = l;
+            self.list.set_min_cell(range * l / target);
+            self.list.invalidate();
+            for _ in 0..RELAX_CAP {
+                let mut stats = ContactStats::default();
+                if let Err(e) = self.step_with(&mut stats) {
+                    result = Err(e);
+                    break 'stages;
+                }
+                steps += 1;
+                if stats.crossings > 0 {
+                    result = Err(Error::Placement {
+                        crossings: stats.crossings as usize,
+                        rounds: 0,
+                    });
+                    break 'stages;
+                }
+                if stats.max_overlap < COMPRESSION_OVERLAP {
+                    break;
+                }
+            }
+        }
+        if result.is_ok() {
+            let crossings = self.mark_crossings(CROSSING_FRACTION)?;
+            if crossings > 0 {
+                result = Err(Error::Placement {
+                    crossings,
+                    rounds: 0,
+                });
+            }
+        }
+        self.flow = flow;
+        let h = &mut *self.header;
+        (h.step, h.time, h.strain, h.le_offset) = (0, 0.0, 0.0, 0.0);
+        self.cols.angle.fill(0.0);
+        result.map(|()| steps)
     }
 
     /// Elastic forces and torques at the current columns, accumulated into vx, vy, w.

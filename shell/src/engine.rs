@@ -4,7 +4,7 @@
 use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
 use shearsim_core::init;
 use shearsim_core::observe::Sample;
-use shearsim_core::sim::{Euler, Heun, Layout, Params, Scheme, Sim};
+use shearsim_core::sim::{Euler, Heun, Layout, Params, Placement, Scheme, Sim};
 use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
@@ -21,6 +21,8 @@ pub trait Engine {
     fn columns(&self) -> Columns<'_>;
     fn state_hash(&self) -> u64;
     fn list_builds(&self) -> u64;
+    /// How the initial configuration was made (fresh starts only).
+    fn placement(&self) -> Option<Placement>;
 }
 
 impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
@@ -50,6 +52,9 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     }
     fn list_builds(&self) -> u64 {
         Sim::list_builds(self)
+    }
+    fn placement(&self) -> Option<Placement> {
+        Sim::placement(self)
     }
 }
 

@@ -27,7 +27,8 @@ enum Command {
 struct RunArgs {
     /// The scene file (TOML; see fixtures/scenes/ and the README for every field).
     scene: PathBuf,
-    /// Output directory for trace.mcap and summary.json [default: runs/<scene name>].
+    /// Output directory for trace.mcap and summary.json [default: runs/<scene name>, or
+    /// runs/<scene name>.2, .3, ... if that holds earlier results].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Run this many steps instead of the scene's length (replaces run.strain / run.steps).
@@ -78,20 +79,31 @@ fn apply_overrides(scene: &mut Scene, a: &RunArgs) {
     }
 }
 
+/// runs/<scene name>, or runs/<scene name>.2, .3, ... when earlier results are there: the default
+/// never stops a run and never touches earlier results.
+fn default_out(scene: &std::path::Path) -> PathBuf {
+    let stem = scene
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "run".into());
+    let base = PathBuf::from("runs").join(&stem);
+    let taken = |p: &PathBuf| p.join("trace.mcap").exists() || p.join("summary.json").exists();
+    if !taken(&base) {
+        return base;
+    }
+    (2..)
+        .map(|k| PathBuf::from("runs").join(format!("{stem}.{k}")))
+        .find(|p| !taken(p))
+        .expect("an unused name")
+}
+
 fn run(a: RunArgs) -> Result<(), String> {
     let mut scene = Scene::from_file(&a.scene).map_err(|e| e.to_string())?;
     apply_overrides(&mut scene, &a);
     scene
         .validate()
         .map_err(|e| format!("{} with the command-line overrides: {e}", a.scene.display()))?;
-    let out = a.out.clone().unwrap_or_else(|| {
-        let stem = a
-            .scene
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "run".into());
-        PathBuf::from("runs").join(stem)
-    });
+    let out = a.out.clone().unwrap_or_else(|| default_out(&a.scene));
     let opts = RunOptions {
         out,
         force: a.force,

@@ -38,6 +38,8 @@ pub struct RunReport {
     pub particle_steps_per_second: f64,
     pub list_builds: u64,
     pub bytes_per_particle: f64,
+    /// How the initial configuration was made.
+    pub placement: String,
     /// Final state hash, 16 hex digits.
     pub final_hash: String,
     #[serde(skip)]
@@ -157,7 +159,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
         scene,
         &mut bufs,
         Start::Fresh,
-        |e: &mut dyn Engine| -> Result<(f64, u64, u64), String> {
+        |e: &mut dyn Engine| -> Result<(f64, u64, u64, Option<shearsim_core::sim::Placement>), String> {
             let start = Instant::now();
             let mut last_draw = start;
             let mut k = 0u64;
@@ -200,6 +202,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
                 start.elapsed().as_secs_f64(),
                 e.state_hash(),
                 e.list_builds(),
+                e.placement(),
             ))
         },
     )
@@ -222,7 +225,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
         Some(t) => Some(t.finish(&status, meta).map_err(|e| RunError(e.0))?),
         None => None,
     };
-    let (wall, hash, builds) = outcome?.map_err(RunError)?;
+    let (wall, hash, builds, placement) = outcome?.map_err(RunError)?;
     let steps = total;
     let report = RunReport {
         n,
@@ -234,6 +237,18 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
         particle_steps_per_second: steps as f64 * n as f64 / wall,
         list_builds: builds,
         bytes_per_particle,
+        placement: match placement {
+            Some(p) => match p.drawn_at_fraction {
+                None => format!("drawn at the target phi, {} re-draw rounds for crossing spines", p.rounds),
+                Some(fraction) => format!(
+                    "drawn at phi = {:.4} ({} re-draw rounds), compressed to the target in {} relaxation steps",
+                    fraction * scene.particles.phi,
+                    p.rounds,
+                    p.relaxation_steps
+                ),
+            },
+            None => "given".into(),
+        },
         final_hash: format!("{hash:016x}"),
         summary: Some(summary),
         averages: est,
@@ -312,6 +327,7 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     }
     let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s",
         r.steps, r.wall_seconds, r.steps_per_second, r.ns_per_particle_step, r.particle_steps_per_second);
+    let _ = writeln!(out, "initial configuration: {}", r.placement);
     let _ = writeln!(
         out,
         "neighbour list builds: {}, memory {:.0} bytes per particle",
