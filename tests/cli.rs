@@ -104,6 +104,50 @@ fn bad_scene_files_name_the_field_and_write_nothing() {
 }
 
 #[test]
+fn too_small_a_neighbour_capacity_names_the_field_and_the_size() {
+    let dir = temp_dir("capacity");
+    let scene = dir.join("small.toml");
+    std::fs::write(
+        &scene,
+        format!("{GOOD}[neighbours]\npairs_per_particle = 0.2\n"),
+    )
+    .unwrap();
+    let out = shearsim(&["run"], &scene, &dir.join("out"));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("neighbour list (pairs) capacity too small: have 13, need at least"),
+        "{err}"
+    );
+    assert!(err.contains("neighbours.pairs_per_particle"), "{err}");
+    assert!(
+        files_in(&dir.join("out")).is_empty(),
+        "a run that never started leaves no files"
+    );
+    // The suggested capacity works.
+    let want: f64 = err
+        .rsplit("at least ")
+        .next()
+        .unwrap()
+        .split_whitespace()
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    std::fs::write(
+        &scene,
+        format!("{GOOD}[neighbours]\npairs_per_particle = {want}\n"),
+    )
+    .unwrap();
+    let ok = shearsim(&["run"], &scene, &dir.join("out"));
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+}
+
+#[test]
 fn a_run_writes_a_complete_trace_and_summary() {
     let dir = temp_dir("good-run");
     let scene = dir.join("good.toml");

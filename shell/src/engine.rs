@@ -178,3 +178,26 @@ pub fn with_engine<R>(
         }
     }
 }
+
+/// A core error in the words of the scene file: which field to change, and to what.
+pub fn explain(e: &Error, scene: &Scene) -> String {
+    match *e {
+        Error::Capacity {
+            which: "neighbour list (pairs)",
+            need,
+            ..
+        } => format!(
+            "{e}: set neighbours.pairs_per_particle to at least {:.1} in the scene",
+            need as f64 / scene.particles.n as f64 * 1.25
+        ),
+        Error::Capacity {
+            which: "cell list (cells)",
+            ..
+        } => {
+            format!(
+                "{e}: set neighbours.cell_size larger (the cell list is sized for the scene's box)"
+            )
+        }
+        _ => e.to_string(),
+    }
+}

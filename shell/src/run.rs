@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use shearsim_core::averages::{Estimate, RunAverages, Summary};
 
-use crate::engine::{with_engine, Buffers, Engine, Start};
+use crate::engine::{explain, with_engine, Buffers, Engine, Start};
 use crate::scene::Scene;
 use crate::trace::TraceWriter;
 
@@ -127,7 +127,8 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError> {
     prepare_output(opts)?;
     let scene_toml = toml::to_string(scene).map_err(|e| RunError(format!("scene: {e}")))?;
-    let mut bufs = Buffers::for_scene(scene).map_err(|e| RunError(format!("scene: {e}")))?;
+    let mut bufs = Buffers::for_scene(scene)
+        .map_err(|e| RunError(format!("scene: {}", explain(&e, scene))))?;
     let bytes_per_particle = bufs.layout.bytes_per_particle();
     let mut trace = if opts.trace {
         Some(
@@ -175,7 +176,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
             record_hash(e, &mut trace)?;
             while k < total {
                 if k % every == 0 {
-                    let s = e.step_observed().map_err(|x| x.to_string())?;
+                    let s = e.step_observed().map_err(|x| explain(&x, scene))?;
                     let rotation = averages.push(&s);
                     if let Some(t) = trace.as_mut() {
                         t.sample(&s, rotation).map_err(|x| x.0)?;
@@ -183,7 +184,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
                     k += 1;
                 } else {
                     let batch = (every - k % every).min(total - k).min(4096);
-                    e.steps(batch).map_err(|x| x.to_string())?;
+                    e.steps(batch).map_err(|x| explain(&x, scene))?;
                     k += batch;
                 }
                 if k % hash_every == 0 || k == total {
@@ -206,7 +207,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
             ))
         },
     )
-    .map_err(|e| RunError(format!("scene: {e}")));
+    .map_err(|e| RunError(format!("scene: {}", explain(&e, scene))));
     if let Some(pb) = &bar {
         pb.finish_and_clear();
     }
@@ -221,9 +222,15 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
         .map(|(k, (m, e))| (k.clone(), format!("{m:e} +- {e:e}")))
         .collect();
     meta.insert("samples".into(), summary.samples.to_string());
-    let trace_path = match trace {
-        Some(t) => Some(t.finish(&status, meta).map_err(|e| RunError(e.0))?),
-        None => None,
+    let trace_path = match (trace, &outcome) {
+        // The run could not be set up (bad capacity, impossible placement): no trace of it.
+        (Some(t), Err(_)) => {
+            t.abandon();
+            None
+        }
+        // Finished, or stopped by an error during the run: a complete trace saying which.
+        (Some(t), Ok(_)) => Some(t.finish(&status, meta).map_err(|e| RunError(e.0))?),
+        (None, _) => None,
     };
     let (wall, hash, builds, placement) = outcome?.map_err(RunError)?;
     let steps = total;

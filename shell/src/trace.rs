@@ -249,6 +249,13 @@ impl TraceWriter {
         self.put("/state/hash", time, body)
     }
 
+    /// Removes the unfinished file (for a run that never started).
+    pub fn abandon(self) {
+        let partial = self.partial.clone();
+        drop(self);
+        let _ = std::fs::remove_file(partial);
+    }
+
     /// Writes the closing metadata (run status and averages), completes the file, syncs it and
     /// moves it into place.
     pub fn finish(
