@@ -170,7 +170,7 @@ fn a_run_writes_a_complete_trace_and_summary() {
     }
     let mut names = files_in(&out_dir);
     names.sort();
-    assert_eq!(names, ["summary.json", "trace.mcap"]);
+    assert_eq!(names, ["checkpoint.ckpt", "summary.json", "trace.mcap"]);
 
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
@@ -185,13 +185,27 @@ fn a_run_writes_a_complete_trace_and_summary() {
     let mut last_hash = String::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
+        *counts.entry(m.channel.topic.clone()).or_default() += 1;
+        if m.channel.topic == shearsim::trace::CHECKPOINT_TOPIC {
+            let ck = shearsim::checkpoint::Checkpoint::from_bytes(&m.data).unwrap();
+            assert_eq!(
+                ck.header.step % 44,
+                0,
+                "embedded every 2nd checkpoint of every 22 steps"
+            );
+            continue;
+        }
         assert_eq!(m.channel.message_encoding, "json");
         let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
         if m.channel.topic == "/state/hash" {
             last_hash = v["hash"].as_str().unwrap().to_string();
         }
-        *counts.entry(m.channel.topic.clone()).or_default() += 1;
     }
+    assert_eq!(
+        counts.get(shearsim::trace::CHECKPOINT_TOPIC).copied(),
+        Some(11),
+        "steps 0, 44, ..., 440"
+    );
     for &(topic, _, _) in shearsim::trace::CHANNELS {
         let want = if topic == "/state/hash" { 4 } else { 5 };
         assert_eq!(

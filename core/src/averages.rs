@@ -35,6 +35,60 @@ impl<const Q: usize, const B: usize> Default for Blocks<Q, B> {
 }
 
 impl<const Q: usize, const B: usize> Blocks<Q, B> {
+    /// Number of u64 words of [`Blocks::save`].
+    pub const WORDS: usize = 4 + B * Q + 2 * Q;
+
+    /// Writes the accumulator as u64 words (f64 as bits) into `out` (exactly `WORDS` long).
+    pub fn save(&self, out: &mut [u64]) {
+        let mut w = Words::new(out);
+        w.put(self.sums.len() as u64);
+        w.put(self.block_len);
+        w.put(self.current_len);
+        w.put(self.count);
+        for k in 0..B {
+            for q in 0..Q {
+                w.put(self.sums.get(k).map_or(0.0, |b| b[q]).to_bits());
+            }
+        }
+        for q in 0..Q {
+            w.put(self.current[q].to_bits());
+            w.put(self.total[q].to_bits());
+        }
+    }
+
+    /// Reads an accumulator written by [`Blocks::save`]; `None` if the words cannot be one.
+    pub fn load(words: &[u64]) -> Option<Self> {
+        if words.len() != Self::WORDS {
+            return None;
+        }
+        let mut r = words.iter().copied();
+        let mut next = || r.next().unwrap_or(0);
+        let nb = next() as usize;
+        let (block_len, current_len, count) = (next(), next(), next());
+        if nb >= B || block_len == 0 || !block_len.is_power_of_two() || current_len >= block_len {
+            return None;
+        }
+        let mut b = Self::new();
+        for k in 0..B {
+            let mut m = [0.0; Q];
+            for v in m.iter_mut() {
+                *v = f64::from_bits(next());
+            }
+            if k < nb {
+                let _ = b.sums.push(m);
+            }
+        }
+        for q in 0..Q {
+            b.current[q] = f64::from_bits(next());
+            b.total[q] = f64::from_bits(next());
+        }
+        (b.block_len, b.current_len, b.count) = (block_len, current_len, count);
+        if count != nb as u64 * block_len + current_len {
+            return None;
+        }
+        Some(b)
+    }
+
     pub fn new() -> Self {
         assert!(
             B >= 4 && B % 2 == 0,
@@ -176,6 +230,24 @@ impl<const Q: usize, const B: usize> Blocks<Q, B> {
     }
 }
 
+/// A cursor writing u64 words.
+struct Words<'a> {
+    out: &'a mut [u64],
+    at: usize,
+}
+
+impl<'a> Words<'a> {
+    fn new(out: &'a mut [u64]) -> Self {
+        Words { out, at: 0 }
+    }
+    fn put(&mut self, v: u64) {
+        if let Some(slot) = self.out.get_mut(self.at) {
+            *slot = v;
+        }
+        self.at += 1;
+    }
+}
+
 /// Index of each quantity in the run's block sums.
 pub mod q {
     pub const C: usize = 0;
@@ -238,6 +310,46 @@ pub struct Summary {
 }
 
 impl RunAverages {
+    /// Number of u64 words of [`RunAverages::save`].
+    pub const WORDS: usize = Blocks::<{ q::COUNT }, BLOCKS>::WORDS + 7;
+
+    /// Writes the complete accumulator state (for checkpoints) into `out`, `WORDS` long.
+    pub fn save(&self, out: &mut [u64]) {
+        let (head, tail) = out.split_at_mut(Blocks::<{ q::COUNT }, BLOCKS>::WORDS);
+        self.blocks.save(head);
+        let mut w = Words::new(tail);
+        w.put(self.gdot.to_bits());
+        w.put(self.start_step);
+        w.put(self.previous.is_some() as u64);
+        let (a, t) = self.previous.unwrap_or((0.0, 0.0));
+        w.put(a.to_bits());
+        w.put(t.to_bits());
+        w.put(self.max_overlap.to_bits());
+        w.put(self.crossings_max);
+    }
+
+    /// Reads a state written by [`RunAverages::save`]; `None` if the words cannot be one.
+    pub fn load(words: &[u64]) -> Option<Self> {
+        if words.len() != Self::WORDS {
+            return None;
+        }
+        let (head, tail) = words.split_at(Blocks::<{ q::COUNT }, BLOCKS>::WORDS);
+        let blocks = Blocks::load(head)?;
+        let has_previous = match tail[2] {
+            0 => false,
+            1 => true,
+            _ => return None,
+        };
+        Some(RunAverages {
+            blocks,
+            gdot: f64::from_bits(tail[0]),
+            start_step: tail[1],
+            previous: has_previous.then(|| (f64::from_bits(tail[3]), f64::from_bits(tail[4]))),
+            max_overlap: f64::from_bits(tail[5]),
+            crossings_max: tail[6],
+        })
+    }
+
     /// Averages samples from `start_step` on (the end of the transient).
     pub fn new(gdot: f64, start_step: u64) -> Self {
         RunAverages {
@@ -364,6 +476,25 @@ mod tests {
             b.push([if k % 2 == 0 { 1.0 } else { -1.0 }]);
         }
         assert!(b.lag1_autocorrelation(0) < -0.9);
+    }
+
+    #[test]
+    fn save_and_load_continue_exactly() {
+        let mut a: Blocks<2, 8> = Blocks::new();
+        for k in 0..37 {
+            a.push([k as f64 * 0.1, 1.0 / (k + 1) as f64]);
+        }
+        let mut words = [0u64; Blocks::<2, 8>::WORDS];
+        a.save(&mut words);
+        let mut b = Blocks::<2, 8>::load(&words).unwrap();
+        for k in 37..100 {
+            a.push([k as f64 * 0.1, 1.0 / (k + 1) as f64]);
+            b.push([k as f64 * 0.1, 1.0 / (k + 1) as f64]);
+        }
+        assert_eq!(a.means(), b.means());
+        assert_eq!(a.jackknife(|m| m[0] * m[1]), b.jackknife(|m| m[0] * m[1]));
+        words[1] = 3; // a block length that is not a power of two
+        assert!(Blocks::<2, 8>::load(&words).is_none());
     }
 
     #[test]

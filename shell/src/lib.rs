@@ -2,6 +2,8 @@
 //!
 //! The binary (`src/main.rs`) is a thin clap front end over this library.
 
+pub mod checkpoint;
+pub mod driver;
 pub mod engine;
 pub mod run;
 pub mod scene;

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use shearsim::run::{format_report, run_scene, RunOptions};
+use shearsim::run::{format_report, resume, run_scene, RunOptions, Until};
 use shearsim::scene::Scene;
 
 /// Simulations of athermal, frictionless, bidisperse spherocylinders (and disks) under steady
@@ -19,8 +19,36 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run a scene file to its end: progress bar, MCAP trace, summary table and summary.json.
+    /// Run a scene file to its end: progress bar, MCAP trace, summary table, summary.json and
+    /// checkpoints (also written on SIGINT/SIGTERM and when a step fails).
     Run(RunArgs),
+    /// Continue a run from a checkpoint, bit for bit, to its end or to --until.
+    Resume(ResumeArgs),
+}
+
+#[derive(clap::Args)]
+struct ResumeArgs {
+    /// The checkpoint file (checkpoint.ckpt in a run's output directory, or one dumped by replay).
+    checkpoint: PathBuf,
+    /// Run to this total strain instead of the scene's end.
+    #[arg(long, value_name = "G", conflicts_with = "until_steps")]
+    until: Option<f64>,
+    /// Run to this total step count instead of the scene's end.
+    #[arg(long, value_name = "N")]
+    until_steps: Option<u64>,
+    /// Output directory [default: the checkpoint's directory]. The trace of the resumed stretch
+    /// is trace.from-<step>.mcap there; summary.json and checkpoint.ckpt are updated.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Replace trace.from-<step>.mcap if it exists.
+    #[arg(long)]
+    force: bool,
+    /// Do not write a trace.
+    #[arg(long)]
+    no_trace: bool,
+    /// No progress bar and no table: print only the final state hash.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(clap::Args)]
@@ -46,7 +74,10 @@ struct RunArgs {
     /// Seed of the initial configuration instead of the scene's run.seed.
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
-    /// Replace trace.mcap and summary.json if they exist in the output directory.
+    /// Steps between checkpoint files (replaces checkpoint.every).
+    #[arg(long, value_name = "N")]
+    checkpoint_every: Option<u64>,
+    /// Replace trace.mcap, summary.json and checkpoint.ckpt if they exist in the output directory.
     #[arg(long)]
     force: bool,
     /// Do not write the MCAP trace (summary.json is still written).
@@ -76,6 +107,10 @@ fn apply_overrides(scene: &mut Scene, a: &RunArgs) {
     }
     if let Some(s) = a.seed {
         scene.run.seed = s;
+    }
+    if let Some(k) = a.checkpoint_every {
+        scene.checkpoint.every = Some(k);
+        scene.checkpoint.every_strain = None;
     }
 }
 
@@ -119,16 +154,53 @@ fn run(a: RunArgs) -> Result<(), String> {
     Ok(())
 }
 
+fn run_resume(a: ResumeArgs) -> Result<(), String> {
+    let until = match (a.until, a.until_steps) {
+        (Some(g), _) => Some(Until::Strain(g)),
+        (None, Some(k)) => Some(Until::Steps(k)),
+        (None, None) => None,
+    };
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| match a.checkpoint.parent() {
+            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+            _ => PathBuf::from("."),
+        });
+    let opts = RunOptions {
+        out,
+        force: a.force,
+        trace: !a.no_trace,
+        progress: !a.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    };
+    let report = resume(&a.checkpoint, until, &opts).map_err(|e| e.to_string())?;
+    let scene = shearsim::checkpoint::Checkpoint::read(&a.checkpoint)
+        .and_then(|c| c.scene())
+        .map_err(|e| e.to_string())?;
+    if a.quiet {
+        println!("{}", report.final_hash);
+    } else {
+        print!("{}", format_report(&scene, &report));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(a) => run(a),
+        Command::Resume(a) => run_resume(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");
-            ExitCode::FAILURE
+            // 130 = stopped by SIGINT/SIGTERM with a checkpoint, as shells report an interrupt.
+            if e.starts_with("interrupted") {
+                ExitCode::from(130)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -4,14 +4,18 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
 
 use serde::Serialize;
 use shearsim_core::averages::{Estimate, RunAverages, Summary};
 
+use std::sync::atomic::AtomicBool;
+use std::sync::{Arc, OnceLock};
+
+use crate::checkpoint::Checkpoint;
+use crate::driver::{Drive, Stop};
 use crate::engine::{explain, with_engine, Buffers, Engine, Start};
 use crate::scene::Scene;
-use crate::trace::TraceWriter;
+use crate::trace::{Sink, TraceWriter};
 
 /// How a run writes its results.
 #[derive(Clone, Debug)]
@@ -30,8 +34,13 @@ pub struct RunOptions {
 #[derive(Clone, Debug, Serialize)]
 pub struct RunReport {
     pub n: usize,
+    /// Steps done by this process.
     pub steps: u64,
+    /// The step and strain the run ended at.
+    pub step: u64,
     pub strain: f64,
+    /// complete, interrupted or stopped, with the reason.
+    pub status: String,
     pub wall_seconds: f64,
     pub steps_per_second: f64,
     pub ns_per_particle_step: f64,
@@ -46,6 +55,7 @@ pub struct RunReport {
     pub summary: Option<Summary>,
     pub averages: BTreeMap<String, (f64, f64)>,
     pub trace: Option<PathBuf>,
+    pub checkpoint: Option<PathBuf>,
 }
 
 /// A run that could not start or could not finish.
@@ -82,36 +92,40 @@ fn estimates(s: &Summary) -> BTreeMap<String, (f64, f64)> {
     ])
 }
 
+/// Files a run writes into its output directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.ckpt";
+
 /// Checks the output directory before anything runs, so that a run never dies at its end for a
 /// reason known at its start and never replaces existing results unasked.
-fn prepare_output(opts: &RunOptions) -> Result<(), RunError> {
-    std::fs::create_dir_all(&opts.out).map_err(|e| {
+fn prepare_output(out: &Path, names: &[&str], force: bool) -> Result<(), RunError> {
+    std::fs::create_dir_all(out).map_err(|e| {
         RunError(format!(
             "cannot create output directory {}: {e}",
-            opts.out.display()
+            out.display()
         ))
     })?;
-    for name in ["trace.mcap", "summary.json"] {
-        let p = opts.out.join(name);
-        if p.exists() && !opts.force {
+    for name in names {
+        let p = out.join(name);
+        if p.exists() && !force {
             return Err(RunError(format!(
                 "{} exists; choose another --out or pass --force to replace it",
                 p.display()
             )));
         }
     }
-    let probe = opts.out.join(".shearsim-write-test");
+    let probe = out.join(".shearsim-write-test");
     std::fs::write(&probe, b"ok").map_err(|e| {
         RunError(format!(
             "output directory {} is not writable: {e}",
-            opts.out.display()
+            out.display()
         ))
     })?;
     let _ = std::fs::remove_file(probe);
     Ok(())
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename, so a reader never sees half.
+/// Writes `bytes` to `path` through a temporary file, fsync and a rename, so that a reader (or a
+/// crash) never sees a half-written file under the final name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     let tmp = path.with_extension("partial");
     {
@@ -120,30 +134,136 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
         f.write_all(bytes)?;
         f.sync_all()?;
     }
-    std::fs::rename(tmp, path)
+    std::fs::rename(tmp, path)?;
+    // Make the rename itself durable where the platform allows syncing a directory.
+    if let Some(dir) = path.parent() {
+        if let Ok(d) = std::fs::File::open(if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        }) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
 }
 
-/// Runs a scene to its end.
+/// SIGINT and SIGTERM set this flag: the run stops at the next step boundary with a checkpoint.
+/// A second SIGINT while it is set ends the process at once.
+fn interrupt_flag() -> Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            let _ = signal_hook::flag::register_conditional_shutdown(sig, 130, Arc::clone(&flag));
+            let _ = signal_hook::flag::register(sig, Arc::clone(&flag));
+        }
+        flag
+    })
+    .clone()
+}
+
+/// Runs a scene from a fresh random start.
 pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError> {
-    prepare_output(opts)?;
+    let scene = scene.resolved();
+    prepare_output(
+        &opts.out,
+        &["trace.mcap", "summary.json", CHECKPOINT_FILE],
+        opts.force,
+    )?;
+    let bufs = Buffers::for_scene(&scene)
+        .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
+    let averages = RunAverages::new(scene.gdot(), scene.transient_steps());
+    execute(
+        &scene,
+        bufs,
+        Start::Fresh,
+        averages,
+        0,
+        &opts.out.join("trace.mcap"),
+        opts,
+    )
+}
+
+/// How far a resumed run goes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Until {
+    Strain(f64),
+    Steps(u64),
+}
+
+/// Continues the run of a checkpoint, bit for bit, to the scene's end or to `until`.
+pub fn resume(
+    checkpoint: &Path,
+    until: Option<Until>,
+    opts: &RunOptions,
+) -> Result<RunReport, RunError> {
+    let ck = Checkpoint::read(checkpoint).map_err(|e| RunError(e.0))?;
+    let mut scene = ck.scene().map_err(|e| RunError(e.0))?;
+    match until {
+        Some(Until::Strain(g)) => {
+            scene.run.strain = Some(g);
+            scene.run.steps = None;
+        }
+        Some(Until::Steps(k)) => {
+            scene.run.steps = Some(k);
+            scene.run.strain = None;
+        }
+        None => {}
+    }
+    scene
+        .validate()
+        .map_err(|e| RunError(format!("resume --until: {e}")))?;
+    let scene = scene.resolved();
+    let step = ck.header.step;
+    if step > scene.total_steps() {
+        return Err(RunError(format!(
+            "the checkpoint is at step {step}, beyond the requested end (step {})",
+            scene.total_steps()
+        )));
+    }
+    let trace_name = format!("trace.from-{step}.mcap");
+    prepare_output(&opts.out, &[&trace_name], opts.force)?;
+    let mut bufs = Buffers::for_scene(&scene)
+        .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
+    if bufs.arena.len() != ck.arena.len() {
+        return Err(RunError(
+            "checkpoint state does not fit its scene's layout".into(),
+        ));
+    }
+    bufs.header = ck.header;
+    bufs.arena.copy_from_slice(&ck.arena);
+    let trace = opts.out.join(trace_name);
+    execute(
+        &scene,
+        bufs,
+        Start::AsIs,
+        ck.driver.averages,
+        ck.driver.sequence,
+        &trace,
+        opts,
+    )
+}
+
+fn execute(
+    scene: &Scene,
+    mut bufs: Buffers,
+    start: Start,
+    averages: RunAverages,
+    sequence: u32,
+    trace_path: &Path,
+    opts: &RunOptions,
+) -> Result<RunReport, RunError> {
     let scene_toml = toml::to_string(scene).map_err(|e| RunError(format!("scene: {e}")))?;
-    let mut bufs = Buffers::for_scene(scene)
-        .map_err(|e| RunError(format!("scene: {}", explain(&e, scene))))?;
     let bytes_per_particle = bufs.layout.bytes_per_particle();
     let mut trace = if opts.trace {
-        Some(
-            TraceWriter::create(&opts.out.join("trace.mcap"), &scene_toml)
-                .map_err(|e| RunError(e.0))?,
-        )
+        Some(TraceWriter::create(trace_path, &scene_toml, sequence).map_err(|e| RunError(e.0))?)
     } else {
         None
     };
     let total = scene.total_steps();
-    let every = scene.sample_every();
-    let hash_every = every.saturating_mul(scene.output.hash_every);
     let n = scene.particles.n;
-    let mut averages = RunAverages::new(scene.gdot(), scene.transient_steps());
-    let bar = if opts.progress {
+    let bar = opts.progress.then(|| {
         let pb = indicatif::ProgressBar::new(total);
         pb.set_style(
             indicatif::ProgressStyle::with_template(
@@ -151,97 +271,77 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
             )
             .expect("a valid template"),
         );
-        Some(pb)
-    } else {
-        None
-    };
-
-    let outcome = with_engine(
+        pb.set_position(bufs.header.step);
+        pb
+    });
+    let flag = interrupt_flag();
+    let checkpoint_file = opts.out.join(CHECKPOINT_FILE);
+    let mut drive = Drive {
         scene,
-        &mut bufs,
-        Start::Fresh,
-        |e: &mut dyn Engine| -> Result<(f64, u64, u64, Option<shearsim_core::sim::Placement>), String> {
-            let start = Instant::now();
-            let mut last_draw = start;
-            let mut k = 0u64;
-            let record_hash =
-                |e: &dyn Engine, trace: &mut Option<TraceWriter>| -> Result<(), String> {
-                    if let Some(t) = trace.as_mut() {
-                        let h = e.header();
-                        t.hash(h.step, h.strain, h.time, e.state_hash())
-                            .map_err(|x| x.0)?;
-                    }
-                    Ok(())
-                };
-            record_hash(e, &mut trace)?;
-            while k < total {
-                if k % every == 0 {
-                    let s = e.step_observed().map_err(|x| explain(&x, scene))?;
-                    let rotation = averages.push(&s);
-                    if let Some(t) = trace.as_mut() {
-                        t.sample(&s, rotation).map_err(|x| x.0)?;
-                    }
-                    k += 1;
-                } else {
-                    let batch = (every - k % every).min(total - k).min(4096);
-                    e.steps(batch).map_err(|x| explain(&x, scene))?;
-                    k += batch;
-                }
-                if k % hash_every == 0 || k == total {
-                    record_hash(e, &mut trace)?;
-                }
-                if let Some(pb) = &bar {
-                    let now = Instant::now();
-                    if now - last_draw > Duration::from_millis(200) {
-                        pb.set_position(k);
-                        pb.set_message(format!("{:.4}", e.header().strain));
-                        last_draw = now;
-                    }
-                }
-            }
-            Ok((
-                start.elapsed().as_secs_f64(),
-                e.state_hash(),
-                e.list_builds(),
-                e.placement(),
-            ))
-        },
-    )
+        scene_toml: &scene_toml,
+        until: total,
+        averages,
+        sink: trace.as_mut().map(|t| t as &mut dyn Sink),
+        checkpoint_file: Some(checkpoint_file.clone()),
+        interrupt: Some(&flag),
+        progress: bar.as_ref(),
+    };
+    let outcome = with_engine(scene, &mut bufs, start, |e: &mut dyn Engine| {
+        let driven = drive.run(e);
+        (
+            driven,
+            e.state_hash(),
+            e.list_builds(),
+            e.placement(),
+            e.header().step,
+            e.header().strain,
+        )
+    })
     .map_err(|e| RunError(format!("scene: {}", explain(&e, scene))));
+    let averages = drive.averages;
     if let Some(pb) = &bar {
         pb.finish_and_clear();
     }
+    let (driven, hash, builds, placement, step, strain) = match outcome {
+        Ok(o) => o,
+        Err(e) => {
+            // The run could not be set up (bad capacity, impossible placement): no trace of it.
+            if let Some(t) = trace {
+                t.abandon();
+            }
+            return Err(e);
+        }
+    };
     let summary = averages.summary();
     let est = estimates(&summary);
-    let status = match &outcome {
-        Ok(Ok(_)) => "complete".to_string(),
-        Ok(Err(e)) | Err(RunError(e)) => format!("stopped: {e}"),
+    let status = match &driven.stop {
+        Stop::Completed => "complete".to_string(),
+        Stop::Interrupted(k) => format!(
+            "interrupted at step {k}; resume with: shearsim resume {}",
+            checkpoint_file.display()
+        ),
+        Stop::Failed(m) => format!("stopped: {m}"),
     };
     let mut meta: BTreeMap<String, String> = est
         .iter()
         .map(|(k, (m, e))| (k.clone(), format!("{m:e} +- {e:e}")))
         .collect();
     meta.insert("samples".into(), summary.samples.to_string());
-    let trace_path = match (trace, &outcome) {
-        // The run could not be set up (bad capacity, impossible placement): no trace of it.
-        (Some(t), Err(_)) => {
-            t.abandon();
-            None
-        }
-        // Finished, or stopped by an error during the run: a complete trace saying which.
-        (Some(t), Ok(_)) => Some(t.finish(&status, meta).map_err(|e| RunError(e.0))?),
-        (None, _) => None,
+    let trace_path = match trace {
+        Some(t) => Some(t.finish(&status, meta).map_err(|e| RunError(e.0))?),
+        None => None,
     };
-    let (wall, hash, builds, placement) = outcome?.map_err(RunError)?;
-    let steps = total;
+    let steps = driven.steps;
     let report = RunReport {
         n,
         steps,
-        strain: steps as f64 * scene.gdot() * scene.run.dt,
-        wall_seconds: wall,
-        steps_per_second: steps as f64 / wall,
-        ns_per_particle_step: wall * 1e9 / (steps as f64 * n as f64),
-        particle_steps_per_second: steps as f64 * n as f64 / wall,
+        step,
+        strain,
+        status: status.clone(),
+        wall_seconds: driven.wall_seconds,
+        steps_per_second: steps as f64 / driven.wall_seconds,
+        ns_per_particle_step: driven.wall_seconds * 1e9 / (steps as f64 * n as f64),
+        particle_steps_per_second: steps as f64 * n as f64 / driven.wall_seconds,
         list_builds: builds,
         bytes_per_particle,
         placement: match placement {
@@ -254,21 +354,22 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
                     p.relaxation_steps
                 ),
             },
-            None => "given".into(),
+            None => "resumed from a checkpoint".into(),
         },
         final_hash: format!("{hash:016x}"),
         summary: Some(summary),
         averages: est,
         trace: trace_path,
+        checkpoint: Some(checkpoint_file),
     };
     let json = serde_json::to_string_pretty(&report).expect("report serialises");
-    write_atomic(&opts.out.join("summary.json"), json.as_bytes()).map_err(|e| {
-        RunError(format!(
-            "cannot write {}: {e}",
-            opts.out.join("summary.json").display()
-        ))
-    })?;
-    Ok(report)
+    let summary_path = opts.out.join("summary.json");
+    write_atomic(&summary_path, json.as_bytes())
+        .map_err(|e| RunError(format!("cannot write {}: {e}", summary_path.display())))?;
+    match driven.stop {
+        Stop::Completed => Ok(report),
+        Stop::Interrupted(_) | Stop::Failed(_) => Err(RunError(status)),
+    }
 }
 
 fn pm(e: Estimate) -> String {
@@ -343,7 +444,7 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     let _ = writeln!(
         out,
         "final state hash: {} (step {}, strain {:.6})",
-        r.final_hash, r.steps, r.strain
+        r.final_hash, r.step, r.strain
     );
     if let Some(t) = &r.trace {
         let _ = writeln!(out, "trace: {}", t.display());

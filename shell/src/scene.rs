@@ -22,6 +22,34 @@ pub struct Scene {
     pub neighbours: Neighbours,
     #[serde(default)]
     pub output: Output,
+    #[serde(default)]
+    pub checkpoint: CheckpointCadence,
+}
+
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointCadence {
+    /// Steps between checkpoint files; exclusive with `every_strain` (default: 5% of the run).
+    pub every: Option<u64>,
+    /// Strain between checkpoint files.
+    pub every_strain: Option<f64>,
+    /// Every this many checkpoints is also embedded in the trace, for replay (0: none).
+    #[serde(default = "default_in_trace")]
+    pub in_trace: u64,
+}
+
+fn default_in_trace() -> u64 {
+    2
+}
+
+impl Default for CheckpointCadence {
+    fn default() -> Self {
+        CheckpointCadence {
+            every: None,
+            every_strain: None,
+            in_trace: default_in_trace(),
+        }
+    }
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -256,6 +284,28 @@ impl Scene {
         }
     }
 
+    /// Steps between checkpoint files.
+    pub fn checkpoint_every(&self) -> u64 {
+        match (self.checkpoint.every, self.checkpoint.every_strain) {
+            (Some(k), _) => k,
+            (None, Some(g)) => self.steps_for_strain(g).max(1),
+            (None, None) => (self.total_steps() / 20).max(1),
+        }
+    }
+
+    /// The same scene with every cadence that defaults to a fraction of the run written out in
+    /// steps, so that changing the run's length (resume --until) changes no cadence.
+    pub fn resolved(&self) -> Scene {
+        let mut s = self.clone();
+        s.output.every = Some(self.sample_every());
+        s.output.every_strain = None;
+        s.checkpoint.every = Some(self.checkpoint_every());
+        s.checkpoint.every_strain = None;
+        s.run.transient_steps = Some(self.transient_steps());
+        s.run.transient = None;
+        s
+    }
+
     /// Checks every value; the error names the field and what is allowed.
     pub fn validate(&self) -> Result<(), SceneError> {
         let p = &self.particles;
@@ -391,6 +441,24 @@ impl Scene {
                 }
                 if !(g > 0.0 && g.is_finite()) {
                     return Err(bad("output.every_strain", g, "a finite value > 0"));
+                }
+            }
+            _ => {}
+        }
+        let c = &self.checkpoint;
+        match (c.every, c.every_strain) {
+            (Some(_), Some(_)) => {
+                return Err(SceneError(
+                    "scene fields checkpoint.every and checkpoint.every_strain exclude each other: give one".into(),
+                ))
+            }
+            (Some(0), None) => return Err(bad("checkpoint.every", 0, "an integer >= 1 (steps)")),
+            (None, Some(g)) => {
+                if !sheared {
+                    return Err(bad("checkpoint.every_strain", g, "only with simple shear; use checkpoint.every"));
+                }
+                if !(g > 0.0 && g.is_finite()) {
+                    return Err(bad("checkpoint.every_strain", g, "a finite value > 0"));
                 }
             }
             _ => {}

@@ -74,6 +74,88 @@ pub const CHANNELS: &[(&str, &str, &str)] = &[
     ),
 ];
 
+/// The channel of embedded checkpoints: each message is the bytes of a checkpoint file
+/// (format in the README, section "Checkpoints"), schema-less, message encoding below.
+pub const CHECKPOINT_TOPIC: &str = "/state/checkpoint";
+pub const CHECKPOINT_ENCODING: &str = "shearsim-checkpoint-v1";
+
+/// One trace message before it gets its sequence number.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Message {
+    pub topic: &'static str,
+    pub log_time: u64,
+    pub data: Vec<u8>,
+}
+
+/// Where the run driver sends its messages: the trace writer, or a replay that compares them
+/// with a recorded trace.
+pub trait Sink {
+    /// Takes the next message; it gets sequence number [`Sink::sequence`].
+    fn put(&mut self, m: Message) -> Result<(), String>;
+    /// Sequence number of the next message.
+    fn sequence(&self) -> u32;
+}
+
+fn json_message(topic: &'static str, time: f64, body: Value) -> Message {
+    Message {
+        topic,
+        log_time: log_time(time),
+        data: serde_json::to_vec(&body).expect("a JSON value serialises"),
+    }
+}
+
+/// The messages of one sample, in their fixed order; `rotation` is the interval rotation rate.
+pub fn sample_messages(s: &Sample, rotation: f64) -> Vec<Message> {
+    let (step, strain, time) = (s.step, s.strain, s.time);
+    let scalar = |v: f64| json!({"step": step, "strain": strain, "time": time, "value": v});
+    let p = s.pressure_tensor;
+    let items: [(&'static str, Value); 15] = [
+        ("/nematic/S2", scalar(s.s2())),
+        ("/nematic/th2", scalar(s.th2())),
+        (
+            "/nematic/tensor",
+            json!({"step": step, "strain": strain, "time": time, "c": s.nematic.c, "s": s.nematic.s}),
+        ),
+        ("/rotation/omega", scalar(s.omega)),
+        ("/rotation/rate", scalar(rotation)),
+        ("/stress/pressure", scalar(s.pressure())),
+        ("/stress/shear", scalar(s.shear_stress())),
+        ("/stress/mu", scalar(s.mu())),
+        ("/stress/deviatoric", scalar(s.deviatoric())),
+        (
+            "/stress/tensor",
+            json!({"step": step, "strain": strain, "time": time, "xx": p[0], "xy": p[1], "yx": p[2], "yy": p[3]}),
+        ),
+        ("/energy/per_particle", scalar(s.energy_per_particle())),
+        ("/contacts/Z", scalar(s.z())),
+        ("/contacts/count", scalar(s.stats.contacts as f64)),
+        ("/contacts/max_overlap", scalar(s.stats.max_overlap)),
+        ("/contacts/crossings", scalar(s.stats.crossings as f64)),
+    ];
+    items
+        .into_iter()
+        .map(|(topic, body)| json_message(topic, time, body))
+        .collect()
+}
+
+/// The state-hash message after `step` steps.
+pub fn hash_message(step: u64, strain: f64, time: f64, hash: u64) -> Message {
+    json_message(
+        "/state/hash",
+        time,
+        json!({"step": step, "strain": strain, "time": time, "hash": format!("{hash:016x}")}),
+    )
+}
+
+/// An embedded checkpoint.
+pub fn checkpoint_message(time: f64, bytes: Vec<u8>) -> Message {
+    Message {
+        topic: CHECKPOINT_TOPIC,
+        log_time: log_time(time),
+        data: bytes,
+    }
+}
+
 const SCALAR: &str = "shearsim.Scalar";
 const NEMATIC: &str = "shearsim.Nematic";
 const TENSOR: &str = "shearsim.Tensor2";
@@ -123,6 +205,25 @@ impl std::fmt::Display for TraceError {
 }
 impl std::error::Error for TraceError {}
 
+impl Sink for TraceWriter {
+    fn put(&mut self, m: Message) -> Result<(), String> {
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channel_ids[m.topic],
+            sequence: self.sequence,
+            log_time: m.log_time,
+            publish_time: m.log_time,
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer
+            .write_to_known_channel(&header, &m.data)
+            .map_err(|e| format!("trace {}: {e}", self.partial.display()))
+    }
+
+    fn sequence(&self) -> u32 {
+        self.sequence
+    }
+}
+
 pub struct TraceWriter {
     writer: mcap::Writer<BufWriter<File>>,
     channel_ids: BTreeMap<&'static str, u16>,
@@ -137,7 +238,8 @@ fn log_time(time: f64) -> u64 {
 
 impl TraceWriter {
     /// Opens `path.partial` and writes the schemas, channels, the scene and the program version.
-    pub fn create(path: &Path, scene_toml: &str) -> Result<TraceWriter, TraceError> {
+    /// Message sequence numbers start at `sequence` (a resumed run continues its run's numbering).
+    pub fn create(path: &Path, scene_toml: &str, sequence: u32) -> Result<TraceWriter, TraceError> {
         let partial = path.with_extension("mcap.partial");
         let err =
             |e: &dyn std::fmt::Display| TraceError(format!("trace {}: {e}", partial.display()));
@@ -162,6 +264,15 @@ impl TraceWriter {
                 .map_err(|e| err(&e))?;
             channel_ids.insert(topic, id);
         }
+        let meta = BTreeMap::from([(
+            "description".to_string(),
+            "embedded checkpoints: each message is a checkpoint file's bytes (README, Checkpoints)"
+                .to_string(),
+        )]);
+        let id = writer
+            .add_channel(0, CHECKPOINT_TOPIC, CHECKPOINT_ENCODING, &meta)
+            .map_err(|e| err(&e))?;
+        channel_ids.insert(CHECKPOINT_TOPIC, id);
         let info = BTreeMap::from([
             ("program".to_string(), "shearsim".to_string()),
             ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
@@ -188,65 +299,10 @@ impl TraceWriter {
         Ok(TraceWriter {
             writer,
             channel_ids,
-            sequence: 0,
+            sequence,
             partial,
             path: path.to_path_buf(),
         })
-    }
-
-    fn put(&mut self, topic: &'static str, time: f64, body: Value) -> Result<(), TraceError> {
-        let data = serde_json::to_vec(&body).expect("a JSON value serialises");
-        let header = mcap::records::MessageHeader {
-            channel_id: self.channel_ids[topic],
-            sequence: self.sequence,
-            log_time: log_time(time),
-            publish_time: log_time(time),
-        };
-        self.sequence = self.sequence.wrapping_add(1);
-        self.writer
-            .write_to_known_channel(&header, &data)
-            .map_err(|e| TraceError(format!("trace {}: {e}", self.partial.display())))
-    }
-
-    /// Writes every observable of one sample; `rotation` is the interval rotation rate.
-    pub fn sample(&mut self, s: &Sample, rotation: f64) -> Result<(), TraceError> {
-        let (step, strain, time) = (s.step, s.strain, s.time);
-        let scalar = |v: f64| json!({"step": step, "strain": strain, "time": time, "value": v});
-        let p = s.pressure_tensor;
-        let items: [(&'static str, Value); 15] = [
-            ("/nematic/S2", scalar(s.s2())),
-            ("/nematic/th2", scalar(s.th2())),
-            (
-                "/nematic/tensor",
-                json!({"step": step, "strain": strain, "time": time, "c": s.nematic.c, "s": s.nematic.s}),
-            ),
-            ("/rotation/omega", scalar(s.omega)),
-            ("/rotation/rate", scalar(rotation)),
-            ("/stress/pressure", scalar(s.pressure())),
-            ("/stress/shear", scalar(s.shear_stress())),
-            ("/stress/mu", scalar(s.mu())),
-            ("/stress/deviatoric", scalar(s.deviatoric())),
-            (
-                "/stress/tensor",
-                json!({"step": step, "strain": strain, "time": time, "xx": p[0], "xy": p[1], "yx": p[2], "yy": p[3]}),
-            ),
-            ("/energy/per_particle", scalar(s.energy_per_particle())),
-            ("/contacts/Z", scalar(s.z())),
-            ("/contacts/count", scalar(s.stats.contacts as f64)),
-            ("/contacts/max_overlap", scalar(s.stats.max_overlap)),
-            ("/contacts/crossings", scalar(s.stats.crossings as f64)),
-        ];
-        for (topic, body) in items {
-            self.put(topic, time, body)?;
-        }
-        Ok(())
-    }
-
-    /// Records the full state hash after `step` steps.
-    pub fn hash(&mut self, step: u64, strain: f64, time: f64, hash: u64) -> Result<(), TraceError> {
-        let body =
-            json!({"step": step, "strain": strain, "time": time, "hash": format!("{hash:016x}")});
-        self.put("/state/hash", time, body)
     }
 
     /// Removes the unfinished file (for a run that never started).

@@ -1,0 +1,218 @@
+//! The run loop shared by `run`, `resume` and `replay`: steps the engine and, at fixed step
+//! numbers, writes checkpoints, records state hashes and samples observables.
+//!
+//! Every event happens at the top of a step k and depends on k alone: a checkpoint file when
+//! k is a multiple of the checkpoint cadence, an embedded checkpoint every `in_trace` of those, a
+//! state hash every `hash_every` samples and at the last step, a sample every `every` steps. So a
+//! run resumed from a checkpoint at step k emits, from k on, exactly the messages of the run that
+//! was never stopped (the checkpoint carries the averages and the next message number).
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use shearsim_core::averages::RunAverages;
+
+use crate::checkpoint::{Checkpoint, DriverState};
+use crate::engine::{explain, Engine};
+use crate::scene::Scene;
+use crate::trace::{checkpoint_message, hash_message, sample_messages, Sink};
+
+/// Why the loop ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Stop {
+    /// Reached the last step.
+    Completed,
+    /// Asked to stop (SIGINT or SIGTERM) at this step; a checkpoint of it was written.
+    Interrupted(u64),
+    /// A step failed; the state is the last good one (that of the step named in the message).
+    Failed(String),
+}
+
+/// One drive of the engine from its current step to `until`.
+pub struct Drive<'a> {
+    /// The resolved scene (cadences in steps) and its TOML text as stored in checkpoints.
+    pub scene: &'a Scene,
+    pub scene_toml: &'a str,
+    pub until: u64,
+    pub averages: RunAverages,
+    pub sink: Option<&'a mut dyn Sink>,
+    /// Where checkpoint files go (None: no checkpoint files).
+    pub checkpoint_file: Option<PathBuf>,
+    pub interrupt: Option<&'a AtomicBool>,
+    pub progress: Option<&'a indicatif::ProgressBar>,
+}
+
+/// What a drive did.
+#[derive(Clone, Debug)]
+pub struct Driven {
+    pub stop: Stop,
+    pub wall_seconds: f64,
+    pub steps: u64,
+    pub checkpoints_written: u64,
+}
+
+/// A checkpoint of the engine's current state with the driver's state.
+pub fn checkpoint_of(
+    e: &dyn Engine,
+    scene_toml: &str,
+    averages: &RunAverages,
+    sequence: u32,
+) -> Checkpoint {
+    let cols = e.columns();
+    let mut arena = Vec::with_capacity(e.header().arena_len());
+    for c in cols.in_order() {
+        arena.extend_from_slice(c);
+    }
+    Checkpoint {
+        scene_toml: scene_toml.to_string(),
+        header: *e.header(),
+        arena,
+        driver: DriverState {
+            averages: averages.clone(),
+            sequence,
+        },
+    }
+}
+
+impl Drive<'_> {
+    fn sequence(&self) -> u32 {
+        self.sink.as_ref().map_or(0, |s| s.sequence())
+    }
+
+    fn put(&mut self, m: crate::trace::Message) -> Result<(), String> {
+        match self.sink.as_mut() {
+            Some(s) => s.put(m),
+            None => Ok(()),
+        }
+    }
+
+    fn write_checkpoint(&self, e: &dyn Engine, bytes: Option<&[u8]>) -> Result<(), String> {
+        let Some(path) = &self.checkpoint_file else {
+            return Ok(());
+        };
+        let owned;
+        let bytes = match bytes {
+            Some(b) => b,
+            None => {
+                owned =
+                    checkpoint_of(e, self.scene_toml, &self.averages, self.sequence()).to_bytes();
+                &owned
+            }
+        };
+        crate::run::write_atomic(path, bytes)
+            .map_err(|x| format!("cannot write checkpoint {}: {x}", path.display()))
+    }
+
+    /// Runs the loop; `self.averages` holds the averages afterwards.
+    pub fn run(&mut self, e: &mut dyn Engine) -> Driven {
+        let scene = self.scene;
+        let every = scene.sample_every();
+        let hash_every = every.saturating_mul(scene.output.hash_every);
+        let ck_every = scene.checkpoint_every();
+        let embed_every = ck_every.saturating_mul(scene.checkpoint.in_trace);
+        let start = Instant::now();
+        let k_start = e.header().step;
+        let mut last_draw = start;
+        let mut written = 0;
+        let stop = loop {
+            let k = e.header().step;
+            let file_due = self.checkpoint_file.is_some() && k % ck_every == 0;
+            let embed_due = self.sink.is_some() && embed_every > 0 && k % embed_every == 0;
+            if file_due || embed_due {
+                let bytes =
+                    checkpoint_of(e, self.scene_toml, &self.averages, self.sequence()).to_bytes();
+                if file_due {
+                    if let Err(m) = self.write_checkpoint(e, Some(&bytes)) {
+                        break Stop::Failed(m);
+                    }
+                    written += 1;
+                }
+                if embed_due {
+                    if let Err(m) = self.put(checkpoint_message(e.header().time, bytes)) {
+                        break Stop::Failed(m);
+                    }
+                }
+            }
+            if k % hash_every == 0 || k == self.until {
+                let h = *e.header();
+                if let Err(m) = self.put(hash_message(h.step, h.strain, h.time, e.state_hash())) {
+                    break Stop::Failed(m);
+                }
+            }
+            if k >= self.until {
+                break Stop::Completed;
+            }
+            if self.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
+                break match self.write_checkpoint(e, None) {
+                    Ok(()) => Stop::Interrupted(k),
+                    Err(m) => Stop::Failed(m),
+                };
+            }
+            let stepped = if k % every == 0 {
+                e.step_observed().map(|s| {
+                    let rotation = self.averages.push(&s);
+                    sample_messages(&s, rotation)
+                })
+            } else {
+                let mut next = self.until;
+                for c in [every, hash_every, ck_every, embed_every] {
+                    if let Some(q) = k.checked_div(c) {
+                        next = next.min((q + 1).saturating_mul(c));
+                    }
+                }
+                e.steps((next - k).min(4096)).map(|()| Vec::new())
+            };
+            match stepped {
+                Ok(messages) => {
+                    for m in messages {
+                        if let Err(m) = self.put(m) {
+                            return self.finish(Stop::Failed(m), start, e, k_start, written);
+                        }
+                    }
+                }
+                Err(x) => {
+                    // The core leaves the last good state in place: keep it.
+                    let msg = explain(&x, scene);
+                    let saved = self.write_checkpoint(e, None);
+                    break Stop::Failed(match saved {
+                        Ok(()) if self.checkpoint_file.is_some() => {
+                            written += 1;
+                            format!(
+                                "{msg}; the last good state (step {}) is checkpointed",
+                                e.header().step
+                            )
+                        }
+                        Ok(()) => msg,
+                        Err(w) => format!("{msg}; {w}"),
+                    });
+                }
+            }
+            if let Some(pb) = self.progress {
+                let now = Instant::now();
+                if now - last_draw > Duration::from_millis(200) {
+                    pb.set_position(e.header().step);
+                    pb.set_message(format!("{:.4}", e.header().strain));
+                    last_draw = now;
+                }
+            }
+        };
+        self.finish(stop, start, e, k_start, written)
+    }
+
+    fn finish(
+        &self,
+        stop: Stop,
+        start: Instant,
+        e: &dyn Engine,
+        k_start: u64,
+        written: u64,
+    ) -> Driven {
+        Driven {
+            stop,
+            wall_seconds: start.elapsed().as_secs_f64(),
+            steps: e.header().step - k_start,
+            checkpoints_written: written,
+        }
+    }
+}

@@ -1,0 +1,258 @@
+//! Checkpoints and exact resume (DESIGN.md rule 3): a run stopped and resumed ends in the same
+//! state bytes, the same averages and, from the resume point on, the same trace messages as the
+//! run never stopped; a run killed with SIGKILL resumes from its last checkpoint; a damaged
+//! checkpoint is refused whole.
+
+use std::path::Path;
+use std::process::Command;
+
+use shearsim::checkpoint::Checkpoint;
+use shearsim::run::{resume, run_scene, RunOptions, Until};
+use shearsim::scene::Scene;
+use shearsim_tests::{shearsim_bin, temp_dir};
+
+const SCENE: &str = r#"
+[particles]
+n = 128
+alpha = 1.0
+phi = 0.85
+[flow]
+kind = "simple_shear"
+rate = 2e-3
+[run]
+seed = 6
+steps = 4000
+transient_steps = 500
+[output]
+every = 50
+hash_every = 3
+[checkpoint]
+every = 400
+in_trace = 2
+"#;
+
+fn opts(out: &Path) -> RunOptions {
+    RunOptions {
+        out: out.to_path_buf(),
+        force: false,
+        trace: true,
+        progress: false,
+    }
+}
+
+/// (sequence, topic, log_time, data) of every message of a trace, in sequence order.
+fn messages(path: &Path) -> Vec<(u32, String, u64, Vec<u8>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let mut v: Vec<_> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| {
+            let m = m.unwrap();
+            (
+                m.sequence,
+                m.channel.topic.clone(),
+                m.log_time,
+                m.data.to_vec(),
+            )
+        })
+        .collect();
+    v.sort_by_key(|m| m.0);
+    v
+}
+
+#[test]
+fn stop_and_resume_equals_the_uninterrupted_run() {
+    let dir = temp_dir("resume");
+    let scene = Scene::from_toml(SCENE).unwrap();
+    let whole = run_scene(&scene, &opts(&dir.join("whole"))).unwrap();
+
+    let mut half = scene.clone();
+    half.run.steps = Some(2000);
+    let first = run_scene(&half, &opts(&dir.join("split"))).unwrap();
+    assert_eq!(first.step, 2000);
+    let ck = dir.join("split").join("checkpoint.ckpt");
+    let resumed = resume(&ck, Some(Until::Steps(4000)), &opts(&dir.join("split"))).unwrap();
+
+    assert_eq!(resumed.final_hash, whole.final_hash);
+    let (a, b) = (
+        Checkpoint::read(&dir.join("whole/checkpoint.ckpt")).unwrap(),
+        Checkpoint::read(&ck).unwrap(),
+    );
+    assert_eq!(a.header, b.header);
+    assert!(
+        a.arena
+            .iter()
+            .zip(&b.arena)
+            .all(|(x, y)| x.to_bits() == y.to_bits()),
+        "state bytes"
+    );
+    for (k, v) in &whole.averages {
+        let w = &resumed.averages[k];
+        assert!(
+            v.0.to_bits() == w.0.to_bits() || (v.0.is_nan() && w.0.is_nan()),
+            "average {k}: {v:?} vs {w:?}"
+        );
+    }
+
+    // From the resume point on the traces agree message for message, sequence numbers included.
+    let all = messages(&dir.join("whole/trace.mcap"));
+    let tail = messages(&dir.join("split/trace.from-2000.mcap"));
+    let start = tail[0].0;
+    let expected: Vec<_> = all.iter().filter(|m| m.0 >= start).cloned().collect();
+    assert!(
+        tail.len() > 100,
+        "the resumed stretch has many messages ({})",
+        tail.len()
+    );
+    assert_eq!(tail.len(), expected.len());
+    for (x, y) in tail.iter().zip(&expected) {
+        assert_eq!(x, y, "message {} differs", x.0);
+    }
+}
+
+#[test]
+fn a_killed_run_resumes_from_its_last_checkpoint() {
+    let dir = temp_dir("kill");
+    let scene_path = dir.join("scene.toml");
+    // Long enough to be killed mid-way, with frequent checkpoints.
+    let text = SCENE
+        .replace("steps = 4000", "steps = 400000")
+        .replace("every = 400", "every = 2000");
+    std::fs::write(&scene_path, &text).unwrap();
+    let bin = shearsim_bin("release");
+    let run = |out: &Path| {
+        Command::new(&bin)
+            .arg("run")
+            .arg(&scene_path)
+            .arg("--out")
+            .arg(out)
+            .arg("--quiet")
+            .output()
+    };
+    let whole = run(&dir.join("whole")).unwrap();
+    assert!(whole.status.success());
+    let whole_hash = String::from_utf8(whole.stdout).unwrap().trim().to_string();
+
+    let out = dir.join("killed");
+    let mut child = Command::new(&bin)
+        .arg("run")
+        .arg(&scene_path)
+        .arg("--out")
+        .arg(&out)
+        .arg("--quiet")
+        .spawn()
+        .unwrap();
+    let ck = out.join("checkpoint.ckpt");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    // Kill once a checkpoint beyond the start exists.
+    loop {
+        if let Ok(c) = Checkpoint::read(&ck) {
+            if c.header.step >= 20000 {
+                break;
+            }
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no checkpoint appeared"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap(); // SIGKILL
+    let status = child.wait().unwrap();
+    assert!(!status.success());
+    let at = Checkpoint::read(&ck)
+        .expect("the last checkpoint is intact after SIGKILL")
+        .header
+        .step;
+    assert!(at < 400000, "killed before the end");
+    let resumed = Command::new(&bin)
+        .arg("resume")
+        .arg(&ck)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(
+        resumed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert_eq!(
+        String::from_utf8(resumed.stdout).unwrap().trim(),
+        whole_hash
+    );
+    // The resumed stretch's trace matches the uninterrupted trace from the resume point on.
+    let tail = messages(&out.join(format!("trace.from-{at}.mcap")));
+    let all = messages(&dir.join("whole/trace.mcap"));
+    let expected: Vec<_> = all.iter().filter(|m| m.0 >= tail[0].0).cloned().collect();
+    assert_eq!(tail, expected);
+}
+
+fn small_checkpoint() -> Vec<u8> {
+    let dir = temp_dir("small-ck");
+    let text = r#"
+[particles]
+n = 16
+alpha = 0.5
+phi = 0.1
+[flow]
+kind = "simple_shear"
+rate = 1e-2
+[run]
+seed = 1
+steps = 20
+"#;
+    let scene = Scene::from_toml(text).unwrap();
+    run_scene(
+        &scene,
+        &RunOptions {
+            trace: false,
+            ..opts(&dir)
+        },
+    )
+    .unwrap();
+    std::fs::read(dir.join("checkpoint.ckpt")).unwrap()
+}
+
+#[test]
+fn every_single_byte_corruption_and_every_truncation_is_detected() {
+    let good = small_checkpoint();
+    assert!(Checkpoint::from_bytes(&good).is_ok());
+    let mut bytes = good.clone();
+    for k in 0..bytes.len() {
+        for flip in [0x01u8, 0x80, 0xff] {
+            bytes[k] ^= flip;
+            assert!(
+                Checkpoint::from_bytes(&bytes).is_err(),
+                "byte {k} ^ {flip:#x} went unnoticed"
+            );
+            bytes[k] ^= flip;
+        }
+    }
+    for len in 0..good.len() {
+        assert!(
+            Checkpoint::from_bytes(&good[..len]).is_err(),
+            "truncation to {len} bytes"
+        );
+    }
+    let mut longer = good.clone();
+    longer.push(0);
+    assert!(Checkpoint::from_bytes(&longer).is_err());
+}
+
+#[test]
+fn wrong_version_and_wrong_scene_are_named() {
+    let good = Checkpoint::from_bytes(&small_checkpoint()).unwrap();
+    // Another format version, with a valid checksum.
+    let mut b = good.to_bytes();
+    b[8] = 2;
+    let body = b.len() - 8;
+    let sum = shearsim_core::hash::fnv1a64(&b[..body]);
+    b[body..].copy_from_slice(&sum.to_le_bytes());
+    let e = Checkpoint::from_bytes(&b).unwrap_err().0;
+    assert!(e.contains("format version 2"), "{e}");
+    // A scene that does not belong to the state (another particle count), re-checksummed.
+    let mut other = good.clone();
+    other.scene_toml = other.scene_toml.replace("n = 16", "n = 32");
+    let parsed = Checkpoint::from_bytes(&other.to_bytes()).unwrap();
+    let e = parsed.scene().unwrap_err().0;
+    assert!(e.contains("does not match its state"), "{e}");
+}
