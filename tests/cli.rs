@@ -274,3 +274,39 @@ fn help_explains_every_option() {
         shearsim::scene::Scene::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
     }
 }
+
+/// Unmounts the test's tmpfs however the test ends.
+struct Mounted(std::path::PathBuf);
+
+impl Drop for Mounted {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_file_system_too_small_for_the_run_is_refused_before_it_starts() {
+    let dir = temp_dir("tiny-disk");
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=256k", "tmpfs"])
+        .arg(&dir)
+        .output();
+    if !mounted.as_ref().is_ok_and(|o| o.status.success()) {
+        eprintln!("SKIPPED: cannot mount a small tmpfs here (needs root and mount)");
+        return;
+    }
+    let _guard = Mounted(dir.clone());
+    let scene = workspace().join("fixtures/scenes/quick.toml");
+    let out = shearsim(&["run"], &scene, &dir.join("q"));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("not enough space") && err.contains("MB free"),
+        "{err}"
+    );
+    assert!(
+        files_in(&dir.join("q")).is_empty(),
+        "nothing written: {:?}",
+        files_in(&dir.join("q"))
+    );
+}

@@ -41,6 +41,9 @@ pub struct Drive<'a> {
     pub checkpoint_file: Option<PathBuf>,
     pub interrupt: Option<&'a AtomicBool>,
     pub progress: Option<&'a indicatif::ProgressBar>,
+    /// Record the state hash at `until` even off the hash cadence (the end of a run; a replay
+    /// that stops mid-run must not, or it would differ from the recorded trace there).
+    pub hash_at_end: bool,
 }
 
 /// What a drive did.
@@ -134,7 +137,7 @@ impl Drive<'_> {
                     }
                 }
             }
-            if k % hash_every == 0 || k == self.until {
+            if k % hash_every == 0 || (self.hash_at_end && k == self.until) {
                 let h = *e.header();
                 if let Err(m) = self.put(hash_message(h.step, h.strain, h.time, e.state_hash())) {
                     break Stop::Failed(m);

@@ -5,6 +5,9 @@
 pub mod checkpoint;
 pub mod driver;
 pub mod engine;
+pub mod inspect;
+pub mod replay;
 pub mod run;
 pub mod scene;
 pub mod trace;
+pub mod tracefile;

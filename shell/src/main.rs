@@ -24,6 +24,44 @@ enum Command {
     Run(RunArgs),
     /// Continue a run from a checkpoint, bit for bit, to its end or to --until.
     Resume(ResumeArgs),
+    /// Re-run a stretch of a trace from its nearest embedded checkpoint and check every recorded
+    /// observable, hash and checkpoint: prints "identical" or the first step and field that differ
+    /// (exit status 1).
+    Replay(ReplayArgs),
+    /// Show a trace's scene, channels, message counts, step and strain range, status and averages.
+    Inspect {
+        /// The trace (.mcap).
+        trace: PathBuf,
+    },
+    /// Write each observable channel of a trace as CSV, one file per channel.
+    Export {
+        /// The trace (.mcap).
+        trace: PathBuf,
+        /// Directory for the CSV files.
+        #[arg(long, value_name = "DIR")]
+        csv: PathBuf,
+    },
+    /// Compare two traces or two checkpoints: "identical" or the first difference (exit status 1).
+    Diff { a: PathBuf, b: PathBuf },
+}
+
+#[derive(clap::Args)]
+struct ReplayArgs {
+    /// The trace (.mcap) to replay.
+    trace: PathBuf,
+    /// Start at the last embedded checkpoint at or before this step.
+    #[arg(long, value_name = "STEP", default_value_t = 0)]
+    from: u64,
+    /// Stop at this step [default: the last recorded step].
+    #[arg(long, value_name = "STEP")]
+    to: Option<u64>,
+    /// Also write the full state at this step as dump-STEP.ckpt and dump-STEP.csv (one row a
+    /// particle) and stop there.
+    #[arg(long, value_name = "STEP")]
+    dump: Option<u64>,
+    /// Directory for --dump files [default: the trace's directory].
+    #[arg(long, value_name = "DIR")]
+    dump_dir: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -40,15 +78,34 @@ struct ResumeArgs {
     /// is trace.from-<step>.mcap there; summary.json and checkpoint.ckpt are updated.
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// Replace trace.from-<step>.mcap if it exists.
+    #[command(flatten)]
+    output: OutputFlags,
+}
+
+/// What a run or a resume writes and prints.
+#[derive(clap::Args)]
+struct OutputFlags {
+    /// Replace earlier results in the output directory (run: trace.mcap, summary.json,
+    /// checkpoint.ckpt; resume: trace.from-<step>.mcap).
     #[arg(long)]
     force: bool,
-    /// Do not write a trace.
+    /// Do not write the MCAP trace (summary.json and checkpoints are still written).
     #[arg(long)]
     no_trace: bool,
     /// No progress bar and no table: print only the final state hash.
     #[arg(long)]
     quiet: bool,
+}
+
+impl OutputFlags {
+    fn options(&self, out: PathBuf) -> RunOptions {
+        RunOptions {
+            out,
+            force: self.force,
+            trace: !self.no_trace,
+            progress: !self.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -77,15 +134,8 @@ struct RunArgs {
     /// Steps between checkpoint files (replaces checkpoint.every).
     #[arg(long, value_name = "N")]
     checkpoint_every: Option<u64>,
-    /// Replace trace.mcap, summary.json and checkpoint.ckpt if they exist in the output directory.
-    #[arg(long)]
-    force: bool,
-    /// Do not write the MCAP trace (summary.json is still written).
-    #[arg(long)]
-    no_trace: bool,
-    /// No progress bar and no table: print only the final state hash.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    output: OutputFlags,
 }
 
 fn apply_overrides(scene: &mut Scene, a: &RunArgs) {
@@ -139,19 +189,22 @@ fn run(a: RunArgs) -> Result<(), String> {
         .validate()
         .map_err(|e| format!("{} with the command-line overrides: {e}", a.scene.display()))?;
     let out = a.out.clone().unwrap_or_else(|| default_out(&a.scene));
-    let opts = RunOptions {
-        out,
-        force: a.force,
-        trace: !a.no_trace,
-        progress: !a.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
-    };
+    let opts = a.output.options(out);
     let report = run_scene(&scene, &opts).map_err(|e| e.to_string())?;
-    if a.quiet {
+    if a.output.quiet {
         println!("{}", report.final_hash);
     } else {
         print!("{}", format_report(&scene, &report));
     }
     Ok(())
+}
+
+/// The directory a file is in ("." for a bare file name).
+fn directory_of(file: &std::path::Path) -> PathBuf {
+    match file.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
 }
 
 fn run_resume(a: ResumeArgs) -> Result<(), String> {
@@ -160,24 +213,13 @@ fn run_resume(a: ResumeArgs) -> Result<(), String> {
         (None, Some(k)) => Some(Until::Steps(k)),
         (None, None) => None,
     };
-    let out = a
-        .out
-        .clone()
-        .unwrap_or_else(|| match a.checkpoint.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        });
-    let opts = RunOptions {
-        out,
-        force: a.force,
-        trace: !a.no_trace,
-        progress: !a.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
-    };
+    let out = a.out.clone().unwrap_or_else(|| directory_of(&a.checkpoint));
+    let opts = a.output.options(out);
     let report = resume(&a.checkpoint, until, &opts).map_err(|e| e.to_string())?;
     let scene = shearsim::checkpoint::Checkpoint::read(&a.checkpoint)
         .and_then(|c| c.scene())
         .map_err(|e| e.to_string())?;
-    if a.quiet {
+    if a.output.quiet {
         println!("{}", report.final_hash);
     } else {
         print!("{}", format_report(&scene, &report));
@@ -185,14 +227,59 @@ fn run_resume(a: ResumeArgs) -> Result<(), String> {
     Ok(())
 }
 
+fn run_replay(a: ReplayArgs) -> Result<ExitCode, String> {
+    let dir = a.dump_dir.clone().unwrap_or_else(|| directory_of(&a.trace));
+    let r = shearsim::replay::replay(&a.trace, a.from, a.to, a.dump, &dir)?;
+    for f in &r.dumped {
+        println!("wrote {}", f.display());
+    }
+    match r.difference {
+        None => {
+            println!(
+                "identical: steps {} to {} replayed from the embedded checkpoint at step {}, {} recorded messages checked",
+                r.start_step, r.end_step, r.start_step, r.messages_checked
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(d) => {
+            println!("{d}");
+            Ok(ExitCode::from(1))
+        }
+    }
+}
+
+fn run_tool(c: Command) -> Result<ExitCode, String> {
+    match c {
+        Command::Run(a) => run(a).map(|()| ExitCode::SUCCESS),
+        Command::Resume(a) => run_resume(a).map(|()| ExitCode::SUCCESS),
+        Command::Replay(a) => run_replay(a),
+        Command::Inspect { trace } => {
+            print!("{}", shearsim::inspect::inspect(&trace)?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Export { trace, csv } => {
+            for f in shearsim::inspect::export_csv(&trace, &csv)? {
+                println!("{}", f.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Diff { a, b } => match shearsim::inspect::diff(&a, &b)? {
+            None => {
+                println!("identical");
+                Ok(ExitCode::SUCCESS)
+            }
+            Some(d) => {
+                println!("{d}");
+                Ok(ExitCode::from(1))
+            }
+        },
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Run(a) => run(a),
-        Command::Resume(a) => run_resume(a),
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
+    match run_tool(cli.command) {
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e}");
             // 130 = stopped by SIGINT/SIGTERM with a checkpoint, as shells report an interrupt.

@@ -124,6 +124,52 @@ fn prepare_output(out: &Path, names: &[&str], force: bool) -> Result<(), RunErro
     Ok(())
 }
 
+/// Free bytes for an unprivileged writer on the file system holding `dir` (None where the
+/// platform cannot say).
+fn free_bytes(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let path = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `path` is a valid NUL-terminated string and `st` a valid out-parameter.
+    if unsafe { libc::statvfs(path.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    Some(st.f_bavail as u64 * st.f_frsize as u64)
+}
+
+/// A generous estimate of what a run from `from_step` writes: trace messages (about 22 bytes
+/// each compressed, counted as 64), embedded checkpoints, and the checkpoint file with its
+/// temporary copy.
+fn estimated_output_bytes(scene: &Scene, from_step: u64, trace: bool) -> u64 {
+    let checkpoint = 48 * scene.particles.n as u64 + 8 * 1024;
+    let steps = scene.total_steps().saturating_sub(from_step);
+    let samples = steps / scene.sample_every() + 2;
+    let embedded = scene
+        .checkpoint_every()
+        .saturating_mul(scene.checkpoint.in_trace.max(1));
+    let trace_bytes = if trace {
+        samples * 16 * 64 + (steps / embedded + 2) * checkpoint
+    } else {
+        0
+    };
+    trace_bytes + 2 * checkpoint + 64 * 1024
+}
+
+/// Refuses a run that the output file system cannot hold, before it starts.
+fn check_space(out: &Path, scene: &Scene, from_step: u64, trace: bool) -> Result<(), RunError> {
+    let need = estimated_output_bytes(scene, from_step, trace);
+    match free_bytes(out) {
+        Some(free) if free < need => Err(RunError(format!(
+            "not enough space in {}: {:.1} MB free, the run writes about {:.1} MB (trace and checkpoints); \
+             free some space, choose another --out, or pass --no-trace",
+            out.display(),
+            free as f64 / 1e6,
+            need as f64 / 1e6
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Writes `bytes` to `path` through a temporary file, fsync and a rename, so that a reader (or a
 /// crash) never sees a half-written file under the final name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
@@ -171,6 +217,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
         &["trace.mcap", "summary.json", CHECKPOINT_FILE],
         opts.force,
     )?;
+    check_space(&opts.out, &scene, 0, opts.trace)?;
     let bufs = Buffers::for_scene(&scene)
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
     let averages = RunAverages::new(scene.gdot(), scene.transient_steps());
@@ -224,6 +271,7 @@ pub fn resume(
     }
     let trace_name = format!("trace.from-{step}.mcap");
     prepare_output(&opts.out, &[&trace_name], opts.force)?;
+    check_space(&opts.out, &scene, step, opts.trace)?;
     let mut bufs = Buffers::for_scene(&scene)
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
     if bufs.arena.len() != ck.arena.len() {
@@ -285,6 +333,7 @@ fn execute(
         checkpoint_file: Some(checkpoint_file.clone()),
         interrupt: Some(&flag),
         progress: bar.as_ref(),
+        hash_at_end: true,
     };
     let outcome = with_engine(scene, &mut bufs, start, |e: &mut dyn Engine| {
         let driven = drive.run(e);

@@ -315,6 +315,20 @@ impl TraceWriter {
     /// Writes the closing metadata (run status and averages), completes the file, syncs it and
     /// moves it into place.
     pub fn finish(
+        self,
+        status: &str,
+        summary: BTreeMap<String, String>,
+    ) -> Result<PathBuf, TraceError> {
+        let partial = self.partial.clone();
+        let result = self.complete(status, summary);
+        if result.is_err() {
+            // A trace that cannot be completed is not left behind half-written.
+            let _ = std::fs::remove_file(partial);
+        }
+        result
+    }
+
+    fn complete(
         mut self,
         status: &str,
         summary: BTreeMap<String, String>,
