@@ -256,3 +256,80 @@ fn wrong_version_and_wrong_scene_are_named() {
     let e = parsed.scene().unwrap_err().0;
     assert!(e.contains("does not match its state"), "{e}");
 }
+
+#[test]
+fn sigterm_stops_with_a_checkpoint_and_a_complete_trace() {
+    let dir = temp_dir("sigterm");
+    let scene_path = dir.join("scene.toml");
+    let text = SCENE
+        .replace("steps = 4000", "steps = 400000")
+        .replace("every = 400", "every = 100000");
+    std::fs::write(&scene_path, &text).unwrap();
+    let bin = shearsim_bin("release");
+    let out = dir.join("run");
+    let mut child = Command::new(&bin)
+        .arg("run")
+        .arg(&scene_path)
+        .arg("--out")
+        .arg(&out)
+        .arg("--quiet")
+        .spawn()
+        .unwrap();
+    // Wait until the run is under way (its first checkpoint, at step 0, exists).
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !out.join("checkpoint.ckpt").exists() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the run did not start"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    assert!(Command::new("kill")
+        .arg("-TERM")
+        .arg(child.id().to_string())
+        .status()
+        .unwrap()
+        .success());
+    let status = child.wait().unwrap();
+    assert_eq!(
+        status.code(),
+        Some(130),
+        "stopped by SIGTERM: exit status 130"
+    );
+    let ck = Checkpoint::read(&out.join("checkpoint.ckpt")).unwrap();
+    assert!(
+        ck.header.step > 0 && ck.header.step < 400000,
+        "checkpoint at the stop: {}",
+        ck.header.step
+    );
+    assert!(
+        !ck.header.step.is_multiple_of(100000),
+        "written at the signal, off the cadence"
+    );
+    let t = shearsim::tracefile::RecordedTrace::read(&out.join("trace.mcap")).unwrap();
+    assert_eq!(t.truncated, None, "the trace was completed");
+    assert!(t.metadata["run_summary"]["status"].starts_with("interrupted at step"));
+}
+
+#[test]
+fn a_failing_step_stops_with_a_checkpoint_of_the_last_good_state() {
+    let dir = temp_dir("blowup");
+    // A time step far beyond any stability limit: positions overflow within a few steps.
+    let text = SCENE.replace("seed = 6", "seed = 6\ndt = 1e300");
+    let scene = Scene::from_toml(&text).unwrap();
+    let err = run_scene(&scene, &opts(&dir)).unwrap_err().0;
+    assert!(
+        err.contains("non-finite") && err.contains("particle") && err.contains("at step"),
+        "{err}"
+    );
+    assert!(err.contains("is checkpointed"), "{err}");
+    let ck = Checkpoint::read(&dir.join("checkpoint.ckpt")).unwrap();
+    assert!(
+        ck.arena.iter().all(|v| v.is_finite()),
+        "the checkpointed state is the last good one"
+    );
+    assert!(err.contains(&format!("step {}", ck.header.step)), "{err}");
+    let t = shearsim::tracefile::RecordedTrace::read(&dir.join("trace.mcap")).unwrap();
+    assert!(t.metadata["run_summary"]["status"].starts_with("stopped: non-finite"));
+}

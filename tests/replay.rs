@@ -202,3 +202,51 @@ fn export_agrees_with_the_python_mcap_reader() {
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("values agree"));
 }
+
+#[test]
+fn dump_writes_the_state_at_a_step_as_a_resumable_checkpoint_and_csv() {
+    let dir = temp_dir("dump");
+    let trace = recorded(&dir.join("run"), 8);
+    let final_hash = Checkpoint::read(&dir.join("run/checkpoint.ckpt"))
+        .unwrap()
+        .header;
+    let r = replay(&trace, 1200, None, Some(2100), &dir.join("dump")).unwrap();
+    assert_eq!(r.difference, None);
+    assert_eq!(r.dumped.len(), 2);
+    let ck = Checkpoint::read(&dir.join("dump/dump-2100.ckpt")).unwrap();
+    assert_eq!(ck.header.step, 2100);
+    let csv = std::fs::read_to_string(dir.join("dump/dump-2100.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "index,x,y,ux,uy,theta,angle,diameter");
+    assert_eq!(lines.len(), 1 + 128);
+    let x17: f64 = lines[1 + 17].split(',').nth(1).unwrap().parse().unwrap();
+    assert_eq!(
+        x17.to_bits(),
+        ck.arena[17].to_bits(),
+        "the CSV holds the exact values"
+    );
+    // Resuming the dump ends where the recorded run ended, bit for bit.
+    let out = dir.join("dump");
+    let rep = shearsim::run::resume(
+        &dir.join("dump/dump-2100.ckpt"),
+        None,
+        &RunOptions {
+            out: out.clone(),
+            force: false,
+            trace: true,
+            progress: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(rep.step, final_hash.step);
+    let end = Checkpoint::read(&out.join("checkpoint.ckpt")).unwrap();
+    assert_eq!(end.header, final_hash);
+    assert_eq!(
+        diff(
+            &out.join("checkpoint.ckpt"),
+            &dir.join("run/checkpoint.ckpt")
+        )
+        .unwrap(),
+        None
+    );
+}

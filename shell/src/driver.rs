@@ -50,6 +50,9 @@ pub struct Drive<'a> {
 #[derive(Clone, Debug)]
 pub struct Driven {
     pub stop: Stop,
+    /// The next message number as it was at the top of the last step, before that step's events:
+    /// the numbering a checkpoint of the final state must carry.
+    pub sequence_at_stop: u32,
     pub wall_seconds: f64,
     pub steps: u64,
     pub checkpoints_written: u64,
@@ -118,8 +121,10 @@ impl Drive<'_> {
         let k_start = e.header().step;
         let mut last_draw = start;
         let mut written = 0;
+        let mut top_sequence;
         let stop = loop {
             let k = e.header().step;
+            top_sequence = self.sequence();
             let file_due = self.checkpoint_file.is_some() && k % ck_every == 0;
             let embed_due = self.sink.is_some() && embed_every > 0 && k % embed_every == 0;
             if file_due || embed_due {
@@ -170,7 +175,14 @@ impl Drive<'_> {
                 Ok(messages) => {
                     for m in messages {
                         if let Err(m) = self.put(m) {
-                            return self.finish(Stop::Failed(m), start, e, k_start, written);
+                            return self.finish(
+                                Stop::Failed(m),
+                                start,
+                                e,
+                                k_start,
+                                written,
+                                top_sequence,
+                            );
                         }
                     }
                 }
@@ -200,7 +212,7 @@ impl Drive<'_> {
                 }
             }
         };
-        self.finish(stop, start, e, k_start, written)
+        self.finish(stop, start, e, k_start, written, top_sequence)
     }
 
     fn finish(
@@ -210,9 +222,11 @@ impl Drive<'_> {
         e: &dyn Engine,
         k_start: u64,
         written: u64,
+        sequence_at_stop: u32,
     ) -> Driven {
         Driven {
             stop,
+            sequence_at_stop,
             wall_seconds: start.elapsed().as_secs_f64(),
             steps: e.header().step - k_start,
             checkpoints_written: written,

@@ -203,11 +203,14 @@ pub fn replay(
             hash_at_end: false,
         };
         let driven = drive.run(e);
-        let averages = drive.averages.clone();
+        let averages = drive.averages;
         let mut dump_result = Ok(());
         if let (Some(d), Stop::Completed) = (dump, &driven.stop) {
-            dump_result =
-                write_dump(e, &ck.scene_toml, &averages, d, dump_dir).map(|files| dumped = files);
+            // The dump continues the recorded numbering, so a run resumed from it traces on
+            // exactly as the recorded run did.
+            let sequence = driven.sequence_at_stop;
+            dump_result = write_dump(e, &ck.scene_toml, &averages, sequence, d, dump_dir)
+                .map(|files| dumped = files);
         }
         (driven.stop, dump_result)
     })
@@ -233,11 +236,12 @@ fn write_dump(
     e: &mut dyn crate::engine::Engine,
     scene_toml: &str,
     averages: &shearsim_core::averages::RunAverages,
+    sequence: u32,
     step: u64,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|x| format!("cannot create {}: {x}", dir.display()))?;
-    let ck = checkpoint_of(e, scene_toml, averages, 0);
+    let ck = checkpoint_of(e, scene_toml, averages, sequence);
     let ck_path = dir.join(format!("dump-{step}.ckpt"));
     ck.write(&ck_path)
         .map_err(|x| format!("cannot write {}: {x}", ck_path.display()))?;
