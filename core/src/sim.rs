@@ -286,6 +286,15 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.header.n as usize
     }
 
+    /// Changes x of one particle by one unit in the last place (the smallest change there is).
+    /// A hook for checking that reproducibility checks are not vacuous.
+    pub fn perturb_x_ulp(&mut self, particle: usize) {
+        if let Some(x) = self.cols.x.get_mut(particle) {
+            *x = f64::from_bits(x.to_bits() ^ 1);
+        }
+        self.list.invalidate();
+    }
+
     /// The 64-bit hash of the full state (header and arena).
     pub fn state_hash(&self) -> u64 {
         state_hash(self.header, self.cols.view())

@@ -23,6 +23,8 @@ pub trait Engine {
     fn list_builds(&self) -> u64;
     /// How the initial configuration was made (fresh starts only).
     fn placement(&self) -> Option<Placement>;
+    /// Changes x of one particle by one ulp (reproducibility checks must notice).
+    fn perturb_x_ulp(&mut self, particle: usize);
 }
 
 impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
@@ -55,6 +57,9 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     }
     fn placement(&self) -> Option<Placement> {
         Sim::placement(self)
+    }
+    fn perturb_x_ulp(&mut self, particle: usize) {
+        Sim::perturb_x_ulp(self, particle)
     }
 }
 

@@ -5,6 +5,7 @@
 pub mod checkpoint;
 pub mod driver;
 pub mod engine;
+pub mod golden;
 pub mod inspect;
 pub mod replay;
 pub mod run;

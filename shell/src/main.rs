@@ -43,6 +43,32 @@ enum Command {
     },
     /// Compare two traces or two checkpoints: "identical" or the first difference (exit status 1).
     Diff { a: PathBuf, b: PathBuf },
+    /// Golden state hashes of the fixture scenes: check them on this machine and build, or
+    /// record them anew after an intended change of results.
+    #[command(subcommand)]
+    Golden(GoldenCommand),
+}
+
+#[derive(Subcommand)]
+enum GoldenCommand {
+    /// Recompute every hash of a golden file: a table of platform, scene, step, hash and
+    /// "identical" or "DIFFERS" (exit status 1 if any differs).
+    Check {
+        /// The golden file (fixtures/golden/hashes.toml).
+        file: PathBuf,
+        /// Label of the platform column [default: this build's target triple].
+        #[arg(long, value_name = "NAME")]
+        platform: Option<String>,
+        /// Change x of this particle by one ulp after the initial configuration (to show that
+        /// the check notices the smallest change there is).
+        #[arg(long, value_name = "PARTICLE")]
+        perturb_ulp: Option<usize>,
+    },
+    /// Recompute and rewrite every hash of a golden file.
+    Write {
+        /// The golden file.
+        file: PathBuf,
+    },
 }
 
 #[derive(clap::Args)]
@@ -261,6 +287,25 @@ fn run_tool(c: Command) -> Result<ExitCode, String> {
             for f in shearsim::inspect::export_csv(&trace, &csv)? {
                 println!("{}", f.display());
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Golden(GoldenCommand::Check {
+            file,
+            platform,
+            perturb_ulp,
+        }) => {
+            let rows = shearsim::golden::check(&file, perturb_ulp)?;
+            let platform = platform.unwrap_or_else(|| env!("SHEARSIM_TARGET").to_string());
+            print!("{}", shearsim::golden::format_rows(&rows, &platform));
+            Ok(if rows.iter().all(|r| r.identical()) {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::from(1)
+            })
+        }
+        Command::Golden(GoldenCommand::Write { file }) => {
+            shearsim::golden::write(&file)?;
+            println!("wrote {}", file.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Diff { a, b } => match shearsim::inspect::diff(&a, &b)? {
