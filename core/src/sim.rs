@@ -32,6 +32,14 @@ pub struct Euler;
 /// Heun (explicit trapezoidal predictor-corrector), the paper's integrator (MODEL.md section 4).
 pub struct Heun;
 
+/// The classical fourth-order Runge-Kutta method (four force evaluations a step).
+pub struct Rk4;
+
+impl Scheme for Rk4 {
+    const NAME: &'static str = "rk4";
+    const STAGES: usize = 4;
+}
+
 impl Scheme for Euler {
     const NAME: &'static str = "euler";
     const STAGES: usize = 1;
@@ -755,6 +763,86 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         }
     }
 
+    /// Puts back the configuration saved at the start of a multi-stage step (after a failed stage:
+    /// the last good state stays in place).
+    fn restore_saved(&mut self) {
+        let [xs, ys, uxs, uys, ..] = &self.saved;
+        let c = &mut self.cols;
+        c.x.copy_from_slice(xs);
+        c.y.copy_from_slice(ys);
+        c.ux.copy_from_slice(uxs);
+        c.uy.copy_from_slice(uys);
+        self.list.invalidate();
+    }
+
+    /// Stages 2 to 4 of classical RK4 and the update, with k1 in vx, vy, w:
+    /// k2 = V(q + dt/2 k1, t + dt/2), k3 = V(q + dt/2 k2, t + dt/2), k4 = V(q + dt k3, t + dt),
+    /// q(t + dt) = q + dt/6 (k1 + 2 k2 + 2 k3 + k4). The saved velocity columns accumulate the sum.
+    /// Stage positions stay unwrapped (so every stage sees the same images); angles are rotated
+    /// from the start of the step, which is exact in 2D where rotations commute.
+    fn rk4_stages(
+        &mut self,
+        dt: f64,
+        strain0: f64,
+        dstrain: f64,
+        bx1: &LeesEdwards,
+    ) -> Result<(), Error> {
+        let n = self.n();
+        let half = self.box_at(advance_offset(self.header.le_offset, 0.5 * dstrain));
+        {
+            let [xs, ys, uxs, uys, ax, ay, aw] = &mut self.saved;
+            let c = &self.cols;
+            xs.copy_from_slice(c.x);
+            ys.copy_from_slice(c.y);
+            uxs.copy_from_slice(c.ux);
+            uys.copy_from_slice(c.uy);
+            ax.copy_from_slice(self.vx);
+            ay.copy_from_slice(self.vy);
+            aw.copy_from_slice(self.w);
+        }
+        let stages: [(f64, f64, f64, &LeesEdwards); 3] = [
+            (0.5 * dt, 2.0, strain0 + 0.5 * dstrain, &half),
+            (0.5 * dt, 2.0, strain0 + 0.5 * dstrain, &half),
+            (dt, 1.0, strain0 + dstrain, bx1),
+        ];
+        for (h, weight, strain, bx) in stages {
+            {
+                let [xs, ys, uxs, uys, ..] = &self.saved;
+                let c = &mut self.cols;
+                for i in 0..n {
+                    c.x[i] = xs[i] + h * self.vx[i];
+                    c.y[i] = ys[i] + h * self.vy[i];
+                    let (ux, uy) = rotate(uxs[i], uys[i], h * self.w[i]);
+                    c.ux[i] = ux;
+                    c.uy[i] = uy;
+                }
+            }
+            if let Err(e) = self.evaluate(bx, strain, &mut NoObserver) {
+                self.restore_saved();
+                return Err(e);
+            }
+            let [.., ax, ay, aw] = &mut self.saved;
+            for i in 0..n {
+                ax[i] += weight * self.vx[i];
+                ay[i] += weight * self.vy[i];
+                aw[i] += weight * self.w[i];
+            }
+        }
+        let sixth = dt / 6.0;
+        let [xs, ys, uxs, uys, ax, ay, aw] = &self.saved;
+        let c = &mut self.cols;
+        for i in 0..n {
+            let (x, y) = bx1.wrap(xs[i] + sixth * ax[i], ys[i] + sixth * ay[i]);
+            c.x[i] = x;
+            c.y[i] = y;
+            let (ux, uy) = rotate(uxs[i], uys[i], sixth * aw[i]);
+            c.ux[i] = ux;
+            c.uy[i] = uy;
+            c.angle[i] += sixth * aw[i];
+        }
+        Ok(())
+    }
+
     /// One step of the scheme; the first stage is observed by `obs`, and with an active observer
     /// the sum of the first-stage angular velocities is left in `wsum`.
     fn advance_with<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
@@ -786,6 +874,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 c.uy[i] = uy;
                 c.angle[i] += dt * w;
             }
+        } else if S::STAGES == 4 {
+            self.rk4_stages(dt, strain0, dstrain, &bx1)?;
         } else {
             // Predictor: q* = q + dt V(q, t), left unwrapped so that V(q*) uses the same image.
             {
@@ -807,14 +897,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 }
             }
             if let Err(e) = self.evaluate(&bx1, strain1, &mut NoObserver) {
-                // Leave the last good state in place.
-                let [xs, ys, uxs, uys, ..] = &self.saved;
-                let c = &mut self.cols;
-                c.x.copy_from_slice(xs);
-                c.y.copy_from_slice(ys);
-                c.ux.copy_from_slice(uxs);
-                c.uy.copy_from_slice(uys);
-                self.list.invalidate();
+                self.restore_saved();
                 return Err(e);
             }
             // Corrector: q(t + dt) = q + (dt/2)(V(q, t) + V(q*, t + dt)).

@@ -4,7 +4,7 @@
 use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
 use shearsim_core::init;
 use shearsim_core::observe::Sample;
-use shearsim_core::sim::{Euler, Heun, Layout, Params, Placement, Scheme, Sim};
+use shearsim_core::sim::{Euler, Heun, Layout, Params, Placement, Rk4, Scheme, Sim};
 use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
@@ -111,6 +111,7 @@ impl Buffers {
         let layout = match scene.run.integrator {
             Integrator::Euler => Layout::new::<Euler>(n, max_cells, capacity),
             Integrator::Heun => Layout::new::<Heun>(n, max_cells, capacity),
+            Integrator::Rk4 => Layout::new::<Rk4>(n, max_cells, capacity),
         };
         let mut arena = vec![0.0; layout.arena];
         {
@@ -175,11 +176,15 @@ pub fn with_engine<R>(
     match (alpha == 0.0, scene.run.integrator) {
         (true, Integrator::Euler) => go::<Disk, Euler, R>(bufs, Disk, &params, start, f),
         (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, &params, start, f),
+        (true, Integrator::Rk4) => go::<Disk, Rk4, R>(bufs, Disk, &params, start, f),
         (false, Integrator::Euler) => {
             go::<Spherocylinder, Euler, R>(bufs, Spherocylinder::new(alpha), &params, start, f)
         }
         (false, Integrator::Heun) => {
             go::<Spherocylinder, Heun, R>(bufs, Spherocylinder::new(alpha), &params, start, f)
+        }
+        (false, Integrator::Rk4) => {
+            go::<Spherocylinder, Rk4, R>(bufs, Spherocylinder::new(alpha), &params, start, f)
         }
     }
 }

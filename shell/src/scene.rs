@@ -141,6 +141,8 @@ pub enum Integrator {
     /// The paper's integrator.
     #[default]
     Heun,
+    /// Classical fourth-order Runge-Kutta.
+    Rk4,
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
