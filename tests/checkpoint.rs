@@ -315,12 +315,12 @@ fn sigterm_stops_with_a_checkpoint_and_a_complete_trace() {
 #[test]
 fn a_failing_step_stops_with_a_checkpoint_of_the_last_good_state() {
     let dir = temp_dir("blowup");
-    // A time step far beyond any stability limit: positions overflow within a few steps.
+    // A time step far beyond any stability limit: the stability guard refuses the first step.
     let text = SCENE.replace("seed = 6", "seed = 6\ndt = 1e300");
     let scene = Scene::from_toml(&text).unwrap();
     let err = run_scene(&scene, &opts(&dir)).unwrap_err().0;
     assert!(
-        err.contains("non-finite") && err.contains("particle") && err.contains("at step"),
+        err.contains("unstable step") && err.contains("particle") && err.contains("skin"),
         "{err}"
     );
     assert!(err.contains("is checkpointed"), "{err}");
@@ -329,7 +329,10 @@ fn a_failing_step_stops_with_a_checkpoint_of_the_last_good_state() {
         ck.arena.iter().all(|v| v.is_finite()),
         "the checkpointed state is the last good one"
     );
-    assert!(err.contains(&format!("step {}", ck.header.step)), "{err}");
+    assert!(
+        err.contains(&format!("unstable step {}", ck.header.step)),
+        "{err}"
+    );
     let t = shearsim::tracefile::RecordedTrace::read(&dir.join("trace.mcap")).unwrap();
-    assert!(t.metadata["run_summary"]["status"].starts_with("stopped: non-finite"));
+    assert!(t.metadata["run_summary"]["status"].starts_with("stopped: unstable step"));
 }

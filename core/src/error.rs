@@ -31,6 +31,22 @@ pub enum Error {
         particle: usize,
         field: &'static str,
     },
+    /// A step would move a particle (relative to the host flow) by more than the neighbour skin:
+    /// the time step is too large for the forces (the stability guard).
+    Unstable {
+        step: u64,
+        particle: usize,
+        displacement: f64,
+        limit: f64,
+    },
+    /// Two particles overlap beyond the scene's limit (the stability guard).
+    Overlap {
+        step: u64,
+        i: usize,
+        j: usize,
+        overlap: f64,
+        limit: f64,
+    },
     /// The initial configuration could not be built without crossing spines.
     Placement { crossings: usize, rounds: usize },
     /// The state header does not describe a state this build can use.
@@ -69,6 +85,17 @@ impl fmt::Display for Error {
             } => write!(
                 f,
                 "non-finite {field} of particle {particle} at step {step}"
+            ),
+            Error::Unstable { step, particle, displacement, limit } => write!(
+                f,
+                "unstable step {step}: particle {particle} would move {displacement:.3e} relative to the \
+                 flow in one step, more than the neighbour skin {limit}; lower run.dt (or raise \
+                 neighbours.skin if the motion is physical)"
+            ),
+            Error::Overlap { step, i, j, overlap, limit } => write!(
+                f,
+                "overlap limit exceeded at step {step}: particles {i} and {j} overlap by {overlap:.4} \
+                 (1 - r/d), more than run.max_overlap = {limit}"
             ),
             Error::Placement { crossings, rounds } => write!(
                 f,

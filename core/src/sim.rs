@@ -142,6 +142,12 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     host: HostRotation,
     dt: f64,
     placement: Option<Placement>,
+    /// Pairs with r below this fraction of d stop the run (1 - the overlap limit; 0: no limit).
+    min_distance_fraction: f64,
+    /// The overlap limit as given (for the error message).
+    overlap_limit: f64,
+    /// Largest displacement relative to the host flow allowed in one step (the skin).
+    max_step_displacement: f64,
     _scheme: PhantomData<S>,
 }
 
@@ -272,6 +278,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             host: HostRotation::new(alpha),
             dt: params.dt,
             placement: None,
+            min_distance_fraction: 0.0,
+            overlap_limit: 1.0,
+            max_step_displacement: params.skin,
             _scheme: PhantomData,
         })
     }
@@ -319,6 +328,21 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
 
     fn box_at(&self, offset: f64) -> LeesEdwards {
         LeesEdwards::new(self.header.lx, offset)
+    }
+
+    /// The stability guard's overlap limit: a pair overlapping by more than `limit` (1 - r/d, in
+    /// (0, 1]) stops the step with [`Error::Overlap`]. 1 (the default) never fires.
+    pub fn set_overlap_limit(&mut self, limit: f64) -> Result<(), Error> {
+        if !(limit > 0.0 && limit <= 1.0) {
+            return Err(Error::InvalidParameter {
+                name: "max_overlap",
+                value: limit,
+                allowed: "0 < max_overlap <= 1 (1 - r/d)",
+            });
+        }
+        self.min_distance_fraction = 1.0 - limit;
+        self.overlap_limit = limit;
+        Ok(())
     }
 
     /// How the initial configuration was made, when [`Sim::place_random`] made it.
@@ -594,6 +618,15 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 let (dx, dy) = bx.separation(xi, yi, x[j], y[j]);
                 let dr = DVec2::new(dx, dy);
                 if let Some(c) = kernel.contact(dr, ui, DVec2::new(ux[j], uy[j]), di, dia[j]) {
+                    if c.r < self.min_distance_fraction * c.d {
+                        return Err(Error::Overlap {
+                            step: self.header.step,
+                            i,
+                            j,
+                            overlap: c.overlap(),
+                            limit: self.overlap_limit,
+                        });
+                    }
                     fxi += c.force.x;
                     fyi += c.force.y;
                     fx[j] -= c.force.x;
@@ -644,10 +677,16 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         // Velocities against the host, in place.
         let (flow, host) = (&self.flow, &self.host);
         let mut check = 0.0;
+        let (mut fastest, mut speed2) = (0, 0.0);
         for i in 0..n {
             let (hx, hy) = flow.velocity(x[i], y[i]);
-            fx[i] = hx + fx[i] * self.mob_t[i];
-            fy[i] = hy + fy[i] * self.mob_t[i];
+            let (ex, ey) = (fx[i] * self.mob_t[i], fy[i] * self.mob_t[i]);
+            fx[i] = hx + ex;
+            fy[i] = hy + ey;
+            let e2 = ex * ex + ey * ey;
+            if e2 > speed2 {
+                (fastest, speed2) = (i, e2);
+            }
             let wh = host.omega(flow, ux[i], uy[i]);
             tau[i] = if K::TORQUES {
                 wh + tau[i] * self.mob_r[i]
@@ -658,6 +697,17 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         }
         if !check.is_finite() {
             return Err(self.non_finite());
+        }
+        // The stability guard: no stage of a step may move a particle by more than the skin
+        // relative to the host flow (a stage moves it by at most dt times this velocity).
+        let displacement = self.dt * libm::sqrt(speed2);
+        if displacement > self.max_step_displacement {
+            return Err(Error::Unstable {
+                step: self.header.step,
+                particle: fastest,
+                displacement,
+                limit: self.max_step_displacement,
+            });
         }
         Ok(())
     }

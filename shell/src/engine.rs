@@ -151,10 +151,12 @@ pub fn with_engine<R>(
         cell_size: scene.neighbours.cell_size,
     };
     let alpha = scene.particles.alpha;
+    let max_overlap = scene.run.max_overlap;
     fn go<K: PairKernel, S: Scheme, R>(
         bufs: &mut Buffers,
         kernel: K,
         params: &Params,
+        max_overlap: Option<f64>,
         start: Start,
         f: impl FnOnce(&mut dyn Engine) -> R,
     ) -> Result<R, Error> {
@@ -167,6 +169,9 @@ pub fn with_engine<R>(
             kernel,
             params,
         )?;
+        if let Some(m) = max_overlap {
+            sim.set_overlap_limit(m)?;
+        }
         if start == Start::Fresh {
             let seed = sim.header().seed;
             sim.place_random(seed)?;
@@ -174,18 +179,35 @@ pub fn with_engine<R>(
         Ok(f(&mut sim))
     }
     match (alpha == 0.0, scene.run.integrator) {
-        (true, Integrator::Euler) => go::<Disk, Euler, R>(bufs, Disk, &params, start, f),
-        (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, &params, start, f),
-        (true, Integrator::Rk4) => go::<Disk, Rk4, R>(bufs, Disk, &params, start, f),
-        (false, Integrator::Euler) => {
-            go::<Spherocylinder, Euler, R>(bufs, Spherocylinder::new(alpha), &params, start, f)
+        (true, Integrator::Euler) => {
+            go::<Disk, Euler, R>(bufs, Disk, &params, max_overlap, start, f)
         }
-        (false, Integrator::Heun) => {
-            go::<Spherocylinder, Heun, R>(bufs, Spherocylinder::new(alpha), &params, start, f)
-        }
-        (false, Integrator::Rk4) => {
-            go::<Spherocylinder, Rk4, R>(bufs, Spherocylinder::new(alpha), &params, start, f)
-        }
+        (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, &params, max_overlap, start, f),
+        (true, Integrator::Rk4) => go::<Disk, Rk4, R>(bufs, Disk, &params, max_overlap, start, f),
+        (false, Integrator::Euler) => go::<Spherocylinder, Euler, R>(
+            bufs,
+            Spherocylinder::new(alpha),
+            &params,
+            max_overlap,
+            start,
+            f,
+        ),
+        (false, Integrator::Heun) => go::<Spherocylinder, Heun, R>(
+            bufs,
+            Spherocylinder::new(alpha),
+            &params,
+            max_overlap,
+            start,
+            f,
+        ),
+        (false, Integrator::Rk4) => go::<Spherocylinder, Rk4, R>(
+            bufs,
+            Spherocylinder::new(alpha),
+            &params,
+            max_overlap,
+            start,
+            f,
+        ),
     }
 }
 

@@ -128,6 +128,9 @@ pub struct Run {
     pub transient: Option<f64>,
     /// Steps of the initial transient left out of the averages.
     pub transient_steps: Option<u64>,
+    /// Stability guard: stop (with a checkpoint of the last good state) when a pair overlaps by
+    /// more than this (1 - r/d, 0 < x <= 1). Default: no limit.
+    pub max_overlap: Option<f64>,
 }
 
 fn default_dt() -> f64 {
@@ -349,6 +352,15 @@ impl Scene {
         let r = &self.run;
         if !(r.dt > 0.0 && r.dt.is_finite()) {
             return Err(bad("run.dt", r.dt, "a finite value > 0"));
+        }
+        if let Some(m) = r.max_overlap {
+            if !(m > 0.0 && m <= 1.0) {
+                return Err(bad(
+                    "run.max_overlap",
+                    m,
+                    "0 < max_overlap <= 1 (an overlap 1 - r/d)",
+                ));
+            }
         }
         let sheared = self.gdot() > 0.0;
         match (r.strain, r.steps) {
