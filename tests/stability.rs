@@ -31,7 +31,7 @@ fn survives(s: &Scene, what: &str) -> Option<Error> {
     with_engine(s, &mut bufs, Start::Fresh, |e| {
         for k in 0..s.total_steps() {
             let r = if k % 10 == 0 {
-                e.step_observed().map(|x| Some(x))
+                e.step_observed().map(Some)
             } else {
                 e.step().map(|()| None)
             };
