@@ -3,6 +3,7 @@
 //! The binary (`src/main.rs`) is a thin clap front end over this library.
 
 pub mod checkpoint;
+pub mod converge;
 pub mod driver;
 pub mod engine;
 pub mod golden;
@@ -10,5 +11,6 @@ pub mod inspect;
 pub mod replay;
 pub mod run;
 pub mod scene;
+pub mod svg;
 pub mod trace;
 pub mod tracefile;

@@ -43,10 +43,40 @@ enum Command {
     },
     /// Compare two traces or two checkpoints: "identical" or the first difference (exit status 1).
     Diff { a: PathBuf, b: PathBuf },
+    /// Error against run time: every integrator over a ladder of dt from one warmed-up start,
+    /// against an RK4 reference at a small dt; writes converge.csv, converge.md, converge.svg.
+    Converge(ConvergeArgs),
     /// Golden state hashes of the fixture scenes: check them on this machine and build, or
     /// record them anew after an intended change of results.
     #[command(subcommand)]
     Golden(GoldenCommand),
+}
+
+#[derive(clap::Args)]
+struct ConvergeArgs {
+    /// The scene (its start, after its transient, is the common start of every run).
+    scene: PathBuf,
+    /// The dt ladder, comma separated; the interval must be a whole number of each.
+    #[arg(long, value_delimiter = ',', default_value = "0.005,0.01,0.02,0.04")]
+    dt: Vec<f64>,
+    /// Integrators to compare, comma separated: euler, heun, rk4.
+    #[arg(long, value_delimiter = ',', default_value = "euler,heun,rk4")]
+    integrators: Vec<String>,
+    /// Trajectory interval in t0 (short: before chaos dominates).
+    #[arg(long, value_name = "T", default_value_t = 1.0)]
+    time: f64,
+    /// Strain interval for the run-average comparison (0: skip).
+    #[arg(long, value_name = "G", default_value_t = 0.0)]
+    averages_strain: f64,
+    /// Warm-up steps with the scene's integrator before the comparison [default: its transient].
+    #[arg(long, value_name = "N")]
+    warmup_steps: Option<u64>,
+    /// dt of the RK4 reference [default: the smallest dt / 8].
+    #[arg(long, value_name = "DT")]
+    reference_dt: Option<f64>,
+    /// Output directory [default: runs/<scene name>-converge].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -274,11 +304,58 @@ fn run_replay(a: ReplayArgs) -> Result<ExitCode, String> {
     }
 }
 
+fn run_converge(a: ConvergeArgs) -> Result<ExitCode, String> {
+    use shearsim::scene::Integrator;
+    let scene = Scene::from_file(&a.scene).map_err(|e| e.to_string())?;
+    let integrators = a
+        .integrators
+        .iter()
+        .map(|s| match s.as_str() {
+            "euler" => Ok(Integrator::Euler),
+            "heun" => Ok(Integrator::Heun),
+            "rk4" => Ok(Integrator::Rk4),
+            other => Err(format!(
+                "--integrators: unknown integrator {other:?}; allowed: euler, heun, rk4"
+            )),
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    if let Some(bad) = a.dt.iter().find(|d| !(**d > 0.0 && d.is_finite())) {
+        return Err(format!("--dt: {bad} is not a finite time step > 0"));
+    }
+    let out = a.out.clone().unwrap_or_else(|| {
+        let stem = a
+            .scene
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "scene".into());
+        PathBuf::from("runs").join(format!("{stem}-converge"))
+    });
+    let opts = shearsim::converge::ConvergeOptions {
+        integrators,
+        dts: a.dt.clone(),
+        time: a.time,
+        averages_strain: a.averages_strain,
+        warmup_steps: a.warmup_steps,
+        reference_dt: a.reference_dt,
+        out,
+    };
+    let c = shearsim::converge::converge(&scene, &opts)?;
+    print!(
+        "{}",
+        std::fs::read_to_string(&c.files[1]).map_err(|e| e.to_string())?
+    );
+    for f in &c.files {
+        println!("wrote {}", f.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run_tool(c: Command) -> Result<ExitCode, String> {
     match c {
         Command::Run(a) => run(a).map(|()| ExitCode::SUCCESS),
         Command::Resume(a) => run_resume(a).map(|()| ExitCode::SUCCESS),
         Command::Replay(a) => run_replay(a),
+        Command::Converge(a) => run_converge(a),
         Command::Inspect { trace } => {
             print!("{}", shearsim::inspect::inspect(&trace)?);
             Ok(ExitCode::SUCCESS)

@@ -1,0 +1,50 @@
+//! `shearsim converge` end to end: on a smooth problem (two rods far apart in a large sheared
+//! box, each on its Jeffery orbit) the empirical orders are those of the methods, within 0.3;
+//! the table, CSV and plot are written. (On dense packings every method drops to about first
+//! order: contacts open and close, and rods pass the parallel kink.)
+
+use shearsim::converge::{converge, ConvergeOptions};
+use shearsim::scene::{Integrator, Scene};
+use shearsim_tests::temp_dir;
+
+#[test]
+fn orders_and_outputs_on_a_dilute_sheared_system() {
+    let scene = Scene::from_toml(
+        "[particles]\nn = 2\nalpha = 4.0\nphi = 0.001\n[flow]\nkind = \"simple_shear\"\nrate = 0.2\n\
+         [run]\nseed = 1\nsteps = 1000\n",
+    )
+    .unwrap();
+    let out = temp_dir("converge");
+    let opts = ConvergeOptions {
+        integrators: vec![Integrator::Euler, Integrator::Heun, Integrator::Rk4],
+        dts: vec![0.1, 0.2, 0.4, 0.8],
+        time: 8.0,
+        averages_strain: 8.0,
+        warmup_steps: Some(0),
+        reference_dt: None,
+        out: out.clone(),
+    };
+    let c = converge(&scene, &opts).unwrap();
+    assert_eq!(c.rows.len(), 12);
+    for (i, order) in &c.orders {
+        let theory = match i {
+            Integrator::Euler => 1.0,
+            Integrator::Heun => 2.0,
+            Integrator::Rk4 => 4.0,
+        };
+        assert!(
+            (order - theory).abs() <= 0.3,
+            "{i:?}: order {order:.2}, theory {theory}"
+        );
+    }
+    for name in ["converge.csv", "converge.md", "converge.svg"] {
+        let text = std::fs::read_to_string(out.join(name)).unwrap();
+        assert!(text.len() > 200, "{name}");
+    }
+    let csv = std::fs::read_to_string(out.join("converge.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 13);
+    assert!(std::fs::read_to_string(out.join("converge.svg"))
+        .unwrap()
+        .contains("<polyline"));
+    assert!(c.reference_s2.is_some() && c.rows.iter().all(|r| r.s2.is_some()));
+}
