@@ -25,6 +25,11 @@ pub trait Engine {
     fn placement(&self) -> Option<Placement>;
     /// Changes x of one particle by one ulp (reproducibility checks must notice).
     fn perturb_x_ulp(&mut self, particle: usize);
+    /// Changes the state columns (analysis tools; the neighbour list is rebuilt afterwards).
+    fn edit_columns(&mut self, f: &mut dyn FnMut(&mut ColumnsMut<'_>));
+    /// Elastic forces and torques of the current state into the three slices (length N each).
+    fn forces_into(&mut self, fx: &mut [f64], fy: &mut [f64], tau: &mut [f64])
+        -> Result<(), Error>;
 }
 
 impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
@@ -60,6 +65,21 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     }
     fn perturb_x_ulp(&mut self, particle: usize) {
         Sim::perturb_x_ulp(self, particle)
+    }
+    fn edit_columns(&mut self, f: &mut dyn FnMut(&mut ColumnsMut<'_>)) {
+        f(Sim::columns_mut(self))
+    }
+    fn forces_into(
+        &mut self,
+        fx: &mut [f64],
+        fy: &mut [f64],
+        tau: &mut [f64],
+    ) -> Result<(), Error> {
+        let f = Sim::forces(self)?;
+        fx.copy_from_slice(f.fx);
+        fy.copy_from_slice(f.fy);
+        tau.copy_from_slice(f.tau);
+        Ok(())
     }
 }
 

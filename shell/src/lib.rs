@@ -11,6 +11,7 @@ pub mod inspect;
 pub mod replay;
 pub mod run;
 pub mod scene;
+pub mod stability;
 pub mod svg;
 pub mod trace;
 pub mod tracefile;

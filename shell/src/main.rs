@@ -46,6 +46,9 @@ enum Command {
     /// Error against run time: every integrator over a ladder of dt from one warmed-up start,
     /// against an RK4 reference at a small dt; writes converge.csv, converge.md, converge.svg.
     Converge(ConvergeArgs),
+    /// The largest stable dt of each explicit integrator against phi and alpha, measured, beside
+    /// the linear estimate from the largest eigenvalue of the contact stiffness.
+    StabilityMap(StabilityArgs),
     /// Golden state hashes of the fixture scenes: check them on this machine and build, or
     /// record them anew after an intended change of results.
     #[command(subcommand)]
@@ -77,6 +80,31 @@ struct ConvergeArgs {
     /// Output directory [default: runs/<scene name>-converge].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct StabilityArgs {
+    /// Particles per trial system.
+    #[arg(long, default_value_t = 256)]
+    n: usize,
+    /// Shear rate of the trials.
+    #[arg(long, default_value_t = 1e-3)]
+    gdot: f64,
+    #[arg(long, value_delimiter = ',', default_value = "0,0.001,1,4")]
+    alphas: Vec<f64>,
+    #[arg(long, value_delimiter = ',', default_value = "0.80,0.85,0.90,0.95")]
+    phis: Vec<f64>,
+    /// Integrators, comma separated: euler, heun, rk4.
+    #[arg(long, value_delimiter = ',', default_value = "euler,heun,rk4")]
+    integrators: Vec<String>,
+    /// Steps of each trial.
+    #[arg(long, default_value_t = 1500)]
+    steps: u64,
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output directory [default: runs/stability-map].
+    #[arg(long, value_name = "DIR", default_value = "runs/stability-map")]
+    out: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -304,11 +332,9 @@ fn run_replay(a: ReplayArgs) -> Result<ExitCode, String> {
     }
 }
 
-fn run_converge(a: ConvergeArgs) -> Result<ExitCode, String> {
+fn parse_integrators(names: &[String]) -> Result<Vec<shearsim::scene::Integrator>, String> {
     use shearsim::scene::Integrator;
-    let scene = Scene::from_file(&a.scene).map_err(|e| e.to_string())?;
-    let integrators = a
-        .integrators
+    names
         .iter()
         .map(|s| match s.as_str() {
             "euler" => Ok(Integrator::Euler),
@@ -318,7 +344,34 @@ fn run_converge(a: ConvergeArgs) -> Result<ExitCode, String> {
                 "--integrators: unknown integrator {other:?}; allowed: euler, heun, rk4"
             )),
         })
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect()
+}
+
+fn run_stability(a: StabilityArgs) -> Result<ExitCode, String> {
+    let opts = shearsim::stability::MapOptions {
+        integrators: parse_integrators(&a.integrators)?,
+        alphas: a.alphas,
+        phis: a.phis,
+        n: a.n,
+        gdot: a.gdot,
+        steps: a.steps,
+        seed: a.seed,
+        out: a.out,
+    };
+    let (_, files) = shearsim::stability::stability_map(&opts)?;
+    print!(
+        "{}",
+        std::fs::read_to_string(&files[1]).map_err(|e| e.to_string())?
+    );
+    for f in &files {
+        println!("wrote {}", f.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn run_converge(a: ConvergeArgs) -> Result<ExitCode, String> {
+    let scene = Scene::from_file(&a.scene).map_err(|e| e.to_string())?;
+    let integrators = parse_integrators(&a.integrators)?;
     if let Some(bad) = a.dt.iter().find(|d| !(**d > 0.0 && d.is_finite())) {
         return Err(format!("--dt: {bad} is not a finite time step > 0"));
     }
@@ -356,6 +409,7 @@ fn run_tool(c: Command) -> Result<ExitCode, String> {
         Command::Resume(a) => run_resume(a).map(|()| ExitCode::SUCCESS),
         Command::Replay(a) => run_replay(a),
         Command::Converge(a) => run_converge(a),
+        Command::StabilityMap(a) => run_stability(a),
         Command::Inspect { trace } => {
             print!("{}", shearsim::inspect::inspect(&trace)?);
             Ok(ExitCode::SUCCESS)
