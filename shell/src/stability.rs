@@ -118,7 +118,7 @@ pub fn lambda_max(e: &mut dyn Engine, alpha: f64) -> Result<f64, Error> {
             .map(|(a, b)| (a - b) / (2.0 * eps))
             .collect();
         let m = norm(&jv);
-        if !(m > 0.0) {
+        if m.is_nan() || m <= 0.0 {
             break;
         }
         lambda = m;
