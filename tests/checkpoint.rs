@@ -336,3 +336,66 @@ fn a_failing_step_stops_with_a_checkpoint_of_the_last_good_state() {
     let t = shearsim::tracefile::RecordedTrace::read(&dir.join("trace.mcap")).unwrap();
     assert!(t.metadata["run_summary"]["status"].starts_with("stopped: unstable step"));
 }
+
+/// A stop requested at a step where events fire (here the very first, with its hash and
+/// embedded checkpoint): the checkpoint carries the message numbering from before those events,
+/// so the resumed trace still matches the uninterrupted one message for message.
+#[test]
+fn an_interrupt_at_an_event_step_resumes_with_the_right_numbering() {
+    use shearsim::driver::{Drive, Stop};
+    use shearsim::engine::{with_engine, Buffers, Start};
+    use shearsim::trace::{Sink, TraceWriter};
+    use std::sync::atomic::AtomicBool;
+
+    let dir = temp_dir("interrupt-event");
+    let scene = Scene::from_toml(SCENE).unwrap().resolved();
+    let whole = run_scene(&scene, &opts(&dir.join("whole"))).unwrap();
+
+    let out = dir.join("stopped");
+    std::fs::create_dir_all(&out).unwrap();
+    let toml_text = toml_text(&scene);
+    let mut trace = TraceWriter::create(&out.join("trace.mcap"), &toml_text, 0).unwrap();
+    let mut bufs = Buffers::for_scene(&scene).unwrap();
+    let stop = AtomicBool::new(true);
+    let driven = with_engine(&scene, &mut bufs, Start::Fresh, |e| {
+        let mut d = Drive {
+            scene: &scene,
+            scene_toml: &toml_text,
+            until: scene.total_steps(),
+            averages: shearsim_core::averages::RunAverages::new(
+                scene.gdot(),
+                scene.transient_steps(),
+            ),
+            sink: Some(&mut trace as &mut dyn Sink),
+            checkpoint_file: Some(out.join("checkpoint.ckpt")),
+            interrupt: Some(&stop),
+            progress: None,
+            hash_at_end: true,
+        };
+        d.run(e)
+    })
+    .unwrap();
+    assert_eq!(driven.stop, Stop::Interrupted(0));
+    assert!(
+        trace.sequence() > 0,
+        "step 0 emitted its events before the stop"
+    );
+    assert_eq!(
+        Checkpoint::read(&out.join("checkpoint.ckpt"))
+            .unwrap()
+            .driver
+            .sequence,
+        0
+    );
+    let resumed = resume(&out.join("checkpoint.ckpt"), None, &opts(&out)).unwrap();
+    assert_eq!(resumed.final_hash, whole.final_hash);
+    assert_eq!(
+        messages(&out.join("trace.from-0.mcap")),
+        messages(&dir.join("whole/trace.mcap"))
+    );
+}
+
+/// The scene text as a run stores it.
+fn toml_text(scene: &Scene) -> String {
+    shearsim::scene::to_toml(scene)
+}

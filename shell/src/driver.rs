@@ -93,7 +93,15 @@ impl Drive<'_> {
         }
     }
 
-    fn write_checkpoint(&self, e: &dyn Engine, bytes: Option<&[u8]>) -> Result<(), String> {
+    /// Writes the checkpoint file: `bytes` when they are at hand, else a checkpoint of the current
+    /// state carrying `sequence`, the message number from before this step's events (a resumed
+    /// run emits those events again).
+    fn write_checkpoint(
+        &self,
+        e: &dyn Engine,
+        bytes: Option<&[u8]>,
+        sequence: u32,
+    ) -> Result<(), String> {
         let Some(path) = &self.checkpoint_file else {
             return Ok(());
         };
@@ -101,8 +109,7 @@ impl Drive<'_> {
         let bytes = match bytes {
             Some(b) => b,
             None => {
-                owned =
-                    checkpoint_of(e, self.scene_toml, &self.averages, self.sequence()).to_bytes();
+                owned = checkpoint_of(e, self.scene_toml, &self.averages, sequence).to_bytes();
                 &owned
             }
         };
@@ -131,7 +138,7 @@ impl Drive<'_> {
                 let bytes =
                     checkpoint_of(e, self.scene_toml, &self.averages, self.sequence()).to_bytes();
                 if file_due {
-                    if let Err(m) = self.write_checkpoint(e, Some(&bytes)) {
+                    if let Err(m) = self.write_checkpoint(e, Some(&bytes), top_sequence) {
                         break Stop::Failed(m);
                     }
                     written += 1;
@@ -152,7 +159,7 @@ impl Drive<'_> {
                 break Stop::Completed;
             }
             if self.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
-                break match self.write_checkpoint(e, None) {
+                break match self.write_checkpoint(e, None, top_sequence) {
                     Ok(()) => Stop::Interrupted(k),
                     Err(m) => Stop::Failed(m),
                 };
@@ -189,7 +196,14 @@ impl Drive<'_> {
                 Err(x) => {
                     // The core leaves the last good state in place: keep it.
                     let msg = explain(&x, scene);
-                    let saved = self.write_checkpoint(e, None);
+                    // Failed at the top step k: its events were emitted already; failed later
+                    // inside a batch: no event lies between k and there.
+                    let sequence = if e.header().step == k {
+                        top_sequence
+                    } else {
+                        self.sequence()
+                    };
+                    let saved = self.write_checkpoint(e, None, sequence);
                     break Stop::Failed(match saved {
                         Ok(()) if self.checkpoint_file.is_some() => {
                             written += 1;

@@ -302,7 +302,7 @@ fn execute(
     trace_path: &Path,
     opts: &RunOptions,
 ) -> Result<RunReport, RunError> {
-    let scene_toml = toml::to_string(scene).map_err(|e| RunError(format!("scene: {e}")))?;
+    let scene_toml = crate::scene::to_toml(scene);
     let bytes_per_particle = bufs.layout.bytes_per_particle();
     let mut trace = if opts.trace {
         Some(TraceWriter::create(trace_path, &scene_toml, sequence).map_err(|e| RunError(e.0))?)

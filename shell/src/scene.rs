@@ -201,6 +201,11 @@ impl Default for Output {
     }
 }
 
+/// The scene as TOML text, as runs store it in traces and checkpoints.
+pub fn to_toml(scene: &Scene) -> String {
+    toml::to_string(scene).expect("a scene serialises")
+}
+
 /// A scene that cannot be used, with what is wrong and what is allowed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SceneError(pub String);
