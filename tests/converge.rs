@@ -31,6 +31,7 @@ fn orders_and_outputs_on_a_dilute_sheared_system() {
             Integrator::Euler => 1.0,
             Integrator::Heun => 2.0,
             Integrator::Rk4 => 4.0,
+            Integrator::Bs23 => unreachable!("not in this ladder"),
         };
         assert!(
             (order - theory).abs() <= 0.3,

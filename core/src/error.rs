@@ -47,6 +47,8 @@ pub enum Error {
         overlap: f64,
         limit: f64,
     },
+    /// An adaptive scheme shrank its step below any useful size without meeting its tolerance.
+    StepSizeUnderflow { step: u64, dt: f64 },
     /// The initial configuration could not be built without crossing spines.
     Placement { crossings: usize, rounds: usize },
     /// The state header does not describe a state this build can use.
@@ -96,6 +98,11 @@ impl fmt::Display for Error {
                 f,
                 "overlap limit exceeded at step {step}: particles {i} and {j} overlap by {overlap:.4} \
                  (1 - r/d), more than run.max_overlap = {limit}"
+            ),
+            Error::StepSizeUnderflow { step, dt } => write!(
+                f,
+                "adaptive step size fell to {dt:e} at step {step} without meeting the tolerance; \
+                 raise run.tolerance or look for a blow-up"
             ),
             Error::Placement { crossings, rounds } => write!(
                 f,

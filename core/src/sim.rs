@@ -25,6 +25,10 @@ pub trait Scheme {
     const NAME: &'static str;
     /// Force evaluations per step.
     const STAGES: usize;
+    /// Scratch columns the scheme keeps across the stages of a step.
+    const SAVED: usize;
+    /// Whether the scheme chooses its own step size (error control).
+    const ADAPTIVE: bool = false;
 }
 
 /// Forward Euler: q(t + dt) = q + dt V(q, t).
@@ -38,21 +42,37 @@ pub struct Rk4;
 impl Scheme for Rk4 {
     const NAME: &'static str = "rk4";
     const STAGES: usize = 4;
+    const SAVED: usize = 7;
+}
+
+/// Bogacki-Shampine 3(2): an adaptive embedded pair. Third order, with a second-order estimate
+/// of the local error from the same stages; steps whose error exceeds the tolerance are
+/// rejected and retried with a smaller step. Every decision is a function of the state alone,
+/// so accepted and rejected steps are as reproducible as everything else.
+pub struct Bs23;
+
+impl Scheme for Bs23 {
+    const NAME: &'static str = "bs23";
+    const STAGES: usize = 4;
+    const SAVED: usize = 13;
+    const ADAPTIVE: bool = true;
 }
 
 impl Scheme for Euler {
     const NAME: &'static str = "euler";
     const STAGES: usize = 1;
+    const SAVED: usize = 0;
 }
 impl Scheme for Heun {
     const NAME: &'static str = "heun";
     const STAGES: usize = 2;
+    const SAVED: usize = 7;
 }
 
 /// Scratch columns per particle: mobilities (2), velocities (3), list reference positions (2).
 const BASE_SCRATCH: usize = 7;
-/// Heun keeps the start of the step and its first velocities: x, y, ux, uy, vx, vy, omega.
-const HEUN_SCRATCH: usize = 7;
+/// The most columns a scheme keeps across stages (Bs23: the start of the step and three stages).
+const MAX_SAVED: usize = 13;
 
 /// The sizes of the buffers a scene needs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,7 +90,7 @@ pub struct Layout {
 
 impl Layout {
     pub fn new<S: Scheme>(n: usize, max_cells: usize, neighbour_capacity: usize) -> Self {
-        let cols = BASE_SCRATCH + if S::STAGES > 1 { HEUN_SCRATCH } else { 0 };
+        let cols = BASE_SCRATCH + S::SAVED;
         Layout {
             n,
             arena: crate::state::COLUMNS_2D.len() * n,
@@ -135,7 +155,7 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     vx: &'a mut [f64],
     vy: &'a mut [f64],
     w: &'a mut [f64],
-    saved: [&'a mut [f64]; HEUN_SCRATCH],
+    saved: [&'a mut [f64]; MAX_SAVED],
     list: NeighbourList<'a>,
     kernel: K,
     flow: HostFlow,
@@ -146,6 +166,11 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     min_distance_fraction: f64,
     /// The overlap limit as given (for the error message).
     overlap_limit: f64,
+    /// Adaptive schemes: the local error tolerance (positions in D_s, angles in radians), the
+    /// largest step, and a time no step may pass.
+    tolerance: f64,
+    dt_max: f64,
+    time_limit: f64,
     /// Largest displacement relative to the host flow allowed in one step (the skin).
     max_step_displacement: f64,
     _scheme: PhantomData<S>,
@@ -224,9 +249,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (w, rest) = split(rest, n);
         let (x0, rest) = split(rest, n);
         let (y0, mut rest) = split(rest, n);
-        let mut saved: [&'a mut [f64]; HEUN_SCRATCH] = Default::default();
-        if S::STAGES > 1 {
-            for slot in saved.iter_mut() {
+        let mut saved: [&'a mut [f64]; MAX_SAVED] = Default::default();
+        {
+            for slot in saved.iter_mut().take(S::SAVED) {
                 let (a, b) = split(rest, n);
                 *slot = a;
                 rest = b;
@@ -256,6 +281,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             settings,
             kernel.reach(dmax, dmax),
         )?;
+        if header.dt == 0.0 {
+            header.dt = params.dt;
+        }
         let l = header.lx;
         if l < 2.0 * list.range() {
             return Err(Error::BoxTooSmall {
@@ -280,6 +308,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             placement: None,
             min_distance_fraction: 0.0,
             overlap_limit: 1.0,
+            tolerance: 1e-6,
+            dt_max: 10.0 * params.dt,
+            time_limit: f64::INFINITY,
             max_step_displacement: params.skin,
             _scheme: PhantomData,
         })
@@ -343,6 +374,34 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.min_distance_fraction = 1.0 - limit;
         self.overlap_limit = limit;
         Ok(())
+    }
+
+    /// Error control of adaptive schemes: the local error tolerance per step (positions in units
+    /// of D_s, angles in radians) and the largest step (default: 1e-6 and 10 times the scene's dt).
+    pub fn set_adaptive(&mut self, tolerance: f64, dt_max: f64) -> Result<(), Error> {
+        if !(tolerance > 0.0 && tolerance.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "tolerance",
+                value: tolerance,
+                allowed: "a finite value > 0",
+            });
+        }
+        if !(dt_max > 0.0 && dt_max.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "dt_max",
+                value: dt_max,
+                allowed: "a finite value > 0",
+            });
+        }
+        self.tolerance = tolerance;
+        self.dt_max = dt_max;
+        Ok(())
+    }
+
+    /// Adaptive schemes never step past this time (so that a run can end, or sample, exactly at a
+    /// given time); infinity lifts the limit.
+    pub fn set_time_limit(&mut self, time: f64) {
+        self.time_limit = time;
     }
 
     /// How the initial configuration was made, when [`Sim::place_random`] made it.
@@ -840,7 +899,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let n = self.n();
         let half = self.box_at(advance_offset(self.header.le_offset, 0.5 * dstrain));
         {
-            let [xs, ys, uxs, uys, ax, ay, aw] = &mut self.saved;
+            let [xs, ys, uxs, uys, ax, ay, aw, ..] = &mut self.saved;
             let c = &self.cols;
             xs.copy_from_slice(c.x);
             ys.copy_from_slice(c.y);
@@ -871,7 +930,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 self.restore_saved();
                 return Err(e);
             }
-            let [.., ax, ay, aw] = &mut self.saved;
+            let [_, _, _, _, ax, ay, aw, ..] = &mut self.saved;
             for i in 0..n {
                 ax[i] += weight * self.vx[i];
                 ay[i] += weight * self.vy[i];
@@ -879,7 +938,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             }
         }
         let sixth = dt / 6.0;
-        let [xs, ys, uxs, uys, ax, ay, aw] = &self.saved;
+        let [xs, ys, uxs, uys, ax, ay, aw, ..] = &self.saved;
         let c = &mut self.cols;
         for i in 0..n {
             let (x, y) = bx1.wrap(xs[i] + sixth * ax[i], ys[i] + sixth * ay[i]);
@@ -893,9 +952,179 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         Ok(())
     }
 
+    /// One accepted Bogacki-Shampine 3(2) step, after as many rejected attempts as the error
+    /// control needs. k1 = V(q, t) is computed once (and observed); an attempt with step h computes
+    /// k2 = V(q + h/2 k1), k3 = V(q + 3h/4 k2), q' = q + h (2/9 k1 + 1/3 k2 + 4/9 k3), k4 = V(q'),
+    /// and the error estimate h (-5/72 k1 + 1/12 k2 + 1/9 k3 - 1/8 k4). An attempt is accepted
+    /// when its largest error component (positions in D_s, angles in radians) is within the
+    /// tolerance; a stage that trips the stability guard is a rejection. The next step is
+    /// h * clamp(0.9 (1/e)^(1/3), 0.2, 5), at most dt_max.
+    fn bs23_step<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
+        let (strain0, offset0) = (self.header.strain, self.header.le_offset);
+        let bx0 = self.box_at(offset0);
+        // k1 does not depend on the step: the displacement guard (dt times speed) applies to the
+        // attempts, where it rejects a step that is too large and shrinks it.
+        self.dt = 0.0;
+        self.evaluate(&bx0, strain0, obs)?;
+        if O::ACTIVE {
+            let mut s = 0.0;
+            for &w in self.w.iter() {
+                s += w;
+            }
+            *wsum = s;
+        }
+        {
+            let c = &self.cols;
+            let sv = &mut self.saved;
+            sv[0].copy_from_slice(c.x);
+            sv[1].copy_from_slice(c.y);
+            sv[2].copy_from_slice(c.ux);
+            sv[3].copy_from_slice(c.uy);
+            sv[4].copy_from_slice(self.vx);
+            sv[5].copy_from_slice(self.vy);
+            sv[6].copy_from_slice(self.w);
+        }
+        let mut h = self.header.dt;
+        loop {
+            let room = self.time_limit - self.header.time;
+            let clamped = room > 0.0 && room < h;
+            let h_step = if clamped { room } else { h };
+            self.dt = h_step;
+            let outcome = self.bs23_attempt(h_step, strain0, offset0);
+            let shrink = match outcome {
+                Ok(e) if e <= 1.0 => {
+                    self.bs23_accept(h_step, offset0);
+                    let factor = if e > 0.0 {
+                        (0.9 / libm::cbrt(e)).clamp(0.2, 5.0)
+                    } else {
+                        5.0
+                    };
+                    let next = if clamped { h } else { h_step * factor };
+                    self.header.dt = if next < self.dt_max {
+                        next
+                    } else {
+                        self.dt_max
+                    };
+                    return Ok(());
+                }
+                Ok(e) => (0.9 / libm::cbrt(e)).clamp(0.2, 1.0),
+                Err(Error::Unstable { .. } | Error::NonFinite { .. }) => 0.2,
+                Err(other) => {
+                    self.restore_saved();
+                    return Err(other);
+                }
+            };
+            self.restore_saved();
+            self.header.rejected += 1;
+            h = h_step * shrink;
+            self.header.dt = h;
+            if h < 1e-12 * self.dt_max {
+                return Err(Error::StepSizeUnderflow {
+                    step: self.header.step,
+                    dt: h,
+                });
+            }
+        }
+    }
+
+    /// Stages 2 to 4 of one attempt; returns the error norm. Leaves q' (unwrapped) in the columns.
+    fn bs23_attempt(&mut self, h: f64, strain0: f64, offset0: f64) -> Result<f64, Error> {
+        let n = self.n();
+        let gdot = self.flow.shear_rate();
+        // (stage fraction c, coefficients on k1, k2) for the positions of stages 2 and 3.
+        let stages: [(f64, f64, f64); 2] = [(0.5, 0.5, 0.0), (0.75, 0.0, 0.75)];
+        for (k, (c, a1, a2)) in stages.into_iter().enumerate() {
+            {
+                let sv = &self.saved;
+                let cols = &mut self.cols;
+                for i in 0..n {
+                    let (vx, vy, w) = if k == 0 {
+                        (sv[4][i], sv[5][i], sv[6][i])
+                    } else {
+                        (sv[7][i], sv[8][i], sv[9][i])
+                    };
+                    let a = if k == 0 { a1 } else { a2 };
+                    cols.x[i] = sv[0][i] + (a * h) * vx;
+                    cols.y[i] = sv[1][i] + (a * h) * vy;
+                    let (ux, uy) = rotate(sv[2][i], sv[3][i], (a * h) * w);
+                    cols.ux[i] = ux;
+                    cols.uy[i] = uy;
+                }
+            }
+            let bx = self.box_at(advance_offset(offset0, gdot * (c * h)));
+            self.evaluate(&bx, strain0 + gdot * (c * h), &mut NoObserver)?;
+            let base = 7 + 3 * k;
+            self.saved[base].copy_from_slice(self.vx);
+            self.saved[base + 1].copy_from_slice(self.vy);
+            self.saved[base + 2].copy_from_slice(self.w);
+        }
+        // q' = q + h (2/9 k1 + 1/3 k2 + 4/9 k3).
+        {
+            let sv = &self.saved;
+            let cols = &mut self.cols;
+            for i in 0..n {
+                let vx = (2.0 / 9.0) * sv[4][i] + (1.0 / 3.0) * sv[7][i] + (4.0 / 9.0) * sv[10][i];
+                let vy = (2.0 / 9.0) * sv[5][i] + (1.0 / 3.0) * sv[8][i] + (4.0 / 9.0) * sv[11][i];
+                let w = (2.0 / 9.0) * sv[6][i] + (1.0 / 3.0) * sv[9][i] + (4.0 / 9.0) * sv[12][i];
+                cols.x[i] = sv[0][i] + h * vx;
+                cols.y[i] = sv[1][i] + h * vy;
+                let (ux, uy) = rotate(sv[2][i], sv[3][i], h * w);
+                cols.ux[i] = ux;
+                cols.uy[i] = uy;
+            }
+        }
+        let bx1 = self.box_at(advance_offset(offset0, gdot * h));
+        self.evaluate(&bx1, strain0 + gdot * h, &mut NoObserver)?;
+        let sv = &self.saved;
+        let mut e: f64 = 0.0;
+        for i in 0..n {
+            let ex = h
+                * ((-5.0 / 72.0) * sv[4][i] + (1.0 / 12.0) * sv[7][i] + (1.0 / 9.0) * sv[10][i]
+                    - 0.125 * self.vx[i]);
+            let ey = h
+                * ((-5.0 / 72.0) * sv[5][i] + (1.0 / 12.0) * sv[8][i] + (1.0 / 9.0) * sv[11][i]
+                    - 0.125 * self.vy[i]);
+            let ew = h
+                * ((-5.0 / 72.0) * sv[6][i] + (1.0 / 12.0) * sv[9][i] + (1.0 / 9.0) * sv[12][i]
+                    - 0.125 * self.w[i]);
+            for v in [ex, ey, ew] {
+                let a = v.abs();
+                if a > e || a.is_nan() {
+                    e = if a.is_nan() { f64::INFINITY } else { a };
+                }
+            }
+        }
+        Ok(e / self.tolerance)
+    }
+
+    /// Completes an accepted attempt: wraps q', accumulates the angles, advances the clock.
+    fn bs23_accept(&mut self, h: f64, offset0: f64) {
+        let n = self.n();
+        let gdot = self.flow.shear_rate();
+        let offset1 = advance_offset(offset0, gdot * h);
+        let bx1 = self.box_at(offset1);
+        let sv = &self.saved;
+        let cols = &mut self.cols;
+        for i in 0..n {
+            let (x, y) = bx1.wrap(cols.x[i], cols.y[i]);
+            cols.x[i] = x;
+            cols.y[i] = y;
+            let w = (2.0 / 9.0) * sv[6][i] + (1.0 / 3.0) * sv[9][i] + (4.0 / 9.0) * sv[12][i];
+            cols.angle[i] += h * w;
+        }
+        let hd = &mut *self.header;
+        hd.step += 1;
+        hd.time += h;
+        hd.strain += gdot * h;
+        hd.le_offset = offset1;
+    }
+
     /// One step of the scheme; the first stage is observed by `obs`, and with an active observer
     /// the sum of the first-stage angular velocities is left in `wsum`.
     fn advance_with<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
+        if S::ADAPTIVE {
+            return self.bs23_step(obs, wsum);
+        }
         let dt = self.dt;
         let dstrain = self.flow.shear_rate() * dt;
         let strain0 = self.header.strain;
@@ -929,7 +1158,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         } else {
             // Predictor: q* = q + dt V(q, t), left unwrapped so that V(q*) uses the same image.
             {
-                let [xs, ys, uxs, uys, vx0, vy0, w0] = &mut self.saved;
+                let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &mut self.saved;
                 let c = &mut self.cols;
                 xs.copy_from_slice(c.x);
                 ys.copy_from_slice(c.y);
@@ -952,7 +1181,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             }
             // Corrector: q(t + dt) = q + (dt/2)(V(q, t) + V(q*, t + dt)).
             let h = 0.5 * dt;
-            let [xs, ys, uxs, uys, vx0, vy0, w0] = &self.saved;
+            let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &self.saved;
             let c = &mut self.cols;
             for i in 0..n {
                 let w = w0[i] + self.w[i];

@@ -13,7 +13,7 @@ use crate::hash::Fnv1a64;
 /// Eight bytes that open every state header: "SHRSIM" + layout major version.
 pub const MAGIC: u64 = u64::from_le_bytes(*b"SHRSIM\0\x01");
 /// Version of the header and arena layout. Bump when either changes.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 
 /// Columns of the 2D arena, each `n` long, in this order.
 pub const COLUMNS_2D: [&str; 6] = ["x", "y", "ux", "uy", "angle", "diameter"];
@@ -43,6 +43,11 @@ pub struct Header {
     pub alpha: f64,
     /// The seed the initial configuration was drawn from (recorded, never used again).
     pub seed: u64,
+    /// The time step: the scene's for fixed-step schemes, the next proposed one for adaptive
+    /// schemes (0 in a new header: the scene's dt is taken).
+    pub dt: f64,
+    /// Steps rejected by an adaptive scheme's error control or stability guard.
+    pub rejected: u64,
 }
 
 impl Header {
@@ -61,6 +66,8 @@ impl Header {
             ly: l,
             alpha,
             seed,
+            dt: 0.0,
+            rejected: 0,
         }
     }
 
@@ -201,7 +208,7 @@ mod tests {
 
     #[test]
     fn header_has_no_padding() {
-        assert_eq!(core::mem::size_of::<Header>(), 11 * 8);
+        assert_eq!(core::mem::size_of::<Header>(), 13 * 8);
     }
 
     #[test]

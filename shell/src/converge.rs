@@ -185,11 +185,7 @@ fn errors(a: &State, reference: &State) -> (f64, f64, f64, f64) {
 }
 
 fn name(i: Integrator) -> &'static str {
-    match i {
-        Integrator::Euler => "euler",
-        Integrator::Heun => "heun",
-        Integrator::Rk4 => "rk4",
-    }
+    i.name()
 }
 
 fn slope(points: &[(f64, f64)]) -> f64 {
@@ -215,6 +211,13 @@ fn slope(points: &[(f64, f64)]) -> f64 {
 pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, String> {
     if opts.dts.is_empty() || opts.integrators.is_empty() {
         return Err("give at least one dt and one integrator".into());
+    }
+    if let Some(i) = opts.integrators.iter().find(|i| i.adaptive()) {
+        return Err(format!(
+            "--integrators {}: the converge ladder is in dt, for fixed-step integrators (euler, heun, rk4); \
+             a tolerance ladder for adaptive ones is not implemented yet",
+            i.name()
+        ));
     }
     std::fs::create_dir_all(&opts.out)
         .map_err(|e| format!("cannot create {}: {e}", opts.out.display()))?;

@@ -4,7 +4,7 @@
 use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
 use shearsim_core::init;
 use shearsim_core::observe::Sample;
-use shearsim_core::sim::{Euler, Heun, Layout, Params, Placement, Rk4, Scheme, Sim};
+use shearsim_core::sim::{Bs23, Euler, Heun, Layout, Params, Placement, Rk4, Scheme, Sim};
 use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
@@ -30,6 +30,8 @@ pub trait Engine {
     /// Elastic forces and torques of the current state into the three slices (length N each).
     fn forces_into(&mut self, fx: &mut [f64], fy: &mut [f64], tau: &mut [f64])
         -> Result<(), Error>;
+    /// Adaptive schemes do not step past this time.
+    fn set_time_limit(&mut self, time: f64);
 }
 
 impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
@@ -80,6 +82,9 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
         fy.copy_from_slice(f.fy);
         tau.copy_from_slice(f.tau);
         Ok(())
+    }
+    fn set_time_limit(&mut self, time: f64) {
+        Sim::set_time_limit(self, time)
     }
 }
 
@@ -132,6 +137,7 @@ impl Buffers {
             Integrator::Euler => Layout::new::<Euler>(n, max_cells, capacity),
             Integrator::Heun => Layout::new::<Heun>(n, max_cells, capacity),
             Integrator::Rk4 => Layout::new::<Rk4>(n, max_cells, capacity),
+            Integrator::Bs23 => Layout::new::<Bs23>(n, max_cells, capacity),
         };
         let mut arena = vec![0.0; layout.arena];
         {
@@ -172,11 +178,16 @@ pub fn with_engine<R>(
     };
     let alpha = scene.particles.alpha;
     let max_overlap = scene.run.max_overlap;
+    let adaptive = (
+        scene.run.tolerance.unwrap_or(1e-6),
+        scene.run.dt_max.unwrap_or(10.0 * scene.run.dt),
+    );
     fn go<K: PairKernel, S: Scheme, R>(
         bufs: &mut Buffers,
         kernel: K,
         params: &Params,
         max_overlap: Option<f64>,
+        adaptive: (f64, f64),
         start: Start,
         f: impl FnOnce(&mut dyn Engine) -> R,
     ) -> Result<R, Error> {
@@ -192,42 +203,26 @@ pub fn with_engine<R>(
         if let Some(m) = max_overlap {
             sim.set_overlap_limit(m)?;
         }
+        if S::ADAPTIVE {
+            sim.set_adaptive(adaptive.0, adaptive.1)?;
+        }
         if start == Start::Fresh {
             let seed = sim.header().seed;
             sim.place_random(seed)?;
         }
         Ok(f(&mut sim))
     }
+    let rods = Spherocylinder::new(alpha);
+    let (p, m, a) = (&params, max_overlap, adaptive);
     match (alpha == 0.0, scene.run.integrator) {
-        (true, Integrator::Euler) => {
-            go::<Disk, Euler, R>(bufs, Disk, &params, max_overlap, start, f)
-        }
-        (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, &params, max_overlap, start, f),
-        (true, Integrator::Rk4) => go::<Disk, Rk4, R>(bufs, Disk, &params, max_overlap, start, f),
-        (false, Integrator::Euler) => go::<Spherocylinder, Euler, R>(
-            bufs,
-            Spherocylinder::new(alpha),
-            &params,
-            max_overlap,
-            start,
-            f,
-        ),
-        (false, Integrator::Heun) => go::<Spherocylinder, Heun, R>(
-            bufs,
-            Spherocylinder::new(alpha),
-            &params,
-            max_overlap,
-            start,
-            f,
-        ),
-        (false, Integrator::Rk4) => go::<Spherocylinder, Rk4, R>(
-            bufs,
-            Spherocylinder::new(alpha),
-            &params,
-            max_overlap,
-            start,
-            f,
-        ),
+        (true, Integrator::Euler) => go::<Disk, Euler, R>(bufs, Disk, p, m, a, start, f),
+        (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, p, m, a, start, f),
+        (true, Integrator::Rk4) => go::<Disk, Rk4, R>(bufs, Disk, p, m, a, start, f),
+        (true, Integrator::Bs23) => go::<Disk, Bs23, R>(bufs, Disk, p, m, a, start, f),
+        (false, Integrator::Euler) => go::<Spherocylinder, Euler, R>(bufs, rods, p, m, a, start, f),
+        (false, Integrator::Heun) => go::<Spherocylinder, Heun, R>(bufs, rods, p, m, a, start, f),
+        (false, Integrator::Rk4) => go::<Spherocylinder, Rk4, R>(bufs, rods, p, m, a, start, f),
+        (false, Integrator::Bs23) => go::<Spherocylinder, Bs23, R>(bufs, rods, p, m, a, start, f),
     }
 }
 

@@ -340,8 +340,9 @@ fn parse_integrators(names: &[String]) -> Result<Vec<shearsim::scene::Integrator
             "euler" => Ok(Integrator::Euler),
             "heun" => Ok(Integrator::Heun),
             "rk4" => Ok(Integrator::Rk4),
+            "bs23" => Ok(Integrator::Bs23),
             other => Err(format!(
-                "--integrators: unknown integrator {other:?}; allowed: euler, heun, rk4"
+                "--integrators: unknown integrator {other:?}; allowed: euler, heun, rk4, bs23"
             )),
         })
         .collect()

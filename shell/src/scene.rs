@@ -128,6 +128,10 @@ pub struct Run {
     pub transient: Option<f64>,
     /// Steps of the initial transient left out of the averages.
     pub transient_steps: Option<u64>,
+    /// Adaptive integrators: local error tolerance per step (positions in D_s, angles in radians).
+    pub tolerance: Option<f64>,
+    /// Adaptive integrators: the largest step (default 10 run.dt; run.dt is the first step).
+    pub dt_max: Option<f64>,
     /// Stability guard: stop (with a checkpoint of the last good state) when a pair overlaps by
     /// more than this (1 - r/d, 0 < x <= 1). Default: no limit.
     pub max_overlap: Option<f64>,
@@ -146,6 +150,24 @@ pub enum Integrator {
     Heun,
     /// Classical fourth-order Runge-Kutta.
     Rk4,
+    /// Adaptive Bogacki-Shampine 3(2) with error control (run.tolerance, run.dt_max).
+    Bs23,
+}
+
+impl Integrator {
+    pub fn adaptive(self) -> bool {
+        matches!(self, Integrator::Bs23)
+    }
+
+    /// The name used in scene files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Integrator::Euler => "euler",
+            Integrator::Heun => "heun",
+            Integrator::Rk4 => "rk4",
+            Integrator::Bs23 => "bs23",
+        }
+    }
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -357,6 +379,40 @@ impl Scene {
         let r = &self.run;
         if !(r.dt > 0.0 && r.dt.is_finite()) {
             return Err(bad("run.dt", r.dt, "a finite value > 0"));
+        }
+        for (name, v) in [("run.tolerance", r.tolerance), ("run.dt_max", r.dt_max)] {
+            if let Some(v) = v {
+                if !(v > 0.0 && v.is_finite()) {
+                    return Err(bad(name, v, "a finite value > 0"));
+                }
+                if !r.integrator.adaptive() {
+                    return Err(bad(
+                        name,
+                        v,
+                        "only with an adaptive integrator (run.integrator = \"bs23\")",
+                    ));
+                }
+            }
+        }
+        if r.integrator.adaptive() {
+            // Adaptive steps have no fixed length: every length and cadence must be in steps.
+            for (name, given) in [
+                ("run.strain", r.strain.is_some()),
+                ("run.transient", r.transient.is_some()),
+                ("output.every_strain", self.output.every_strain.is_some()),
+                (
+                    "checkpoint.every_strain",
+                    self.checkpoint.every_strain.is_some(),
+                ),
+            ] {
+                if given {
+                    return Err(SceneError(format!(
+                        "scene field {name} cannot be used with an adaptive integrator, whose steps have no \
+                         fixed length: give the run length and cadences in steps (run.steps, \
+                         run.transient_steps, output.every, checkpoint.every)"
+                    )));
+                }
+            }
         }
         if let Some(m) = r.max_overlap {
             if !(m > 0.0 && m <= 1.0) {

@@ -53,11 +53,7 @@ fn scene(
     integrator: Integrator,
     dt: f64,
 ) -> Result<Scene, String> {
-    let name = match integrator {
-        Integrator::Euler => "euler",
-        Integrator::Heun => "heun",
-        Integrator::Rk4 => "rk4",
-    };
+    let name = integrator.name();
     Scene::from_toml(&format!(
         "[particles]\nn = {}\nalpha = {alpha}\nphi = {phi}\n[flow]\nkind = \"simple_shear\"\nrate = {}\n\
          [run]\nseed = {}\ndt = {dt}\nintegrator = \"{name}\"\nsteps = 1000000000\n",
@@ -71,6 +67,8 @@ pub fn stability_factor(i: Integrator) -> f64 {
     match i {
         Integrator::Euler | Integrator::Heun => 2.0,
         Integrator::Rk4 => 2.785,
+        // Bogacki-Shampine 3(2), third-order solution: |1 + z + z^2/2 + z^3/6| <= 1 to z = -2.51.
+        Integrator::Bs23 => 2.513,
     }
 }
 
@@ -222,7 +220,7 @@ pub fn stability_map(o: &MapOptions) -> Result<(Vec<MapRow>, Vec<PathBuf>), Stri
         o.n, o.gdot, o.steps
     );
     for r in &rows {
-        let name = format!("{:?}", r.integrator).to_lowercase();
+        let name = r.integrator.name();
         let ratio = r.dt_stable / r.dt_linear;
         let _ = writeln!(
             csv,
