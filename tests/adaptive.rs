@@ -11,24 +11,10 @@ use shearsim::engine::{with_engine, Buffers, Start};
 use shearsim::scene::Scene;
 use shearsim_core::contact::Spherocylinder;
 use shearsim_core::sim::{Bs23, Params, Rk4};
-use shearsim_tests::Owned;
+use shearsim_tests::{isolated_rods, Owned};
 
 fn isolated(alpha: f64) -> Owned {
-    let side = 3;
-    let spacing = 2.0 * (1.0 + alpha) * 1.4 + 1.0;
-    let l = spacing * side as f64;
-    let d: Vec<f64> = (0..side * side)
-        .map(|i| if i % 2 == 1 { 1.4 } else { 1.0 })
-        .collect();
-    let mut o = Owned::new::<Bs23>(l, alpha, &d);
-    let c = o.columns();
-    for i in 0..side * side {
-        c.x[i] = -0.5 * l + spacing * ((i % side) as f64 + 0.5);
-        c.y[i] = -0.5 * l + spacing * ((i / side) as f64 + 0.5);
-        let th = 0.3 + 0.33 * i as f64;
-        (c.ux[i], c.uy[i]) = (th.cos(), th.sin());
-    }
-    o
+    isolated_rods::<Bs23>(alpha, 3)
 }
 
 /// Accumulated angles at time `t`, with the adaptive scheme at `tol` (and the step count).

@@ -11,7 +11,7 @@
 
 use shearsim_core::contact::Spherocylinder;
 use shearsim_core::sim::{Euler, Heun, Params, Rk4, Scheme};
-use shearsim_tests::Owned;
+use shearsim_tests::{isolated_rods, Owned};
 
 /// Final (x, y, angle) of every particle after time `t` with step `dt`.
 fn trajectory<S: Scheme>(
@@ -99,23 +99,7 @@ fn assert_orders(orders: [f64; 3], what: &str) {
 #[test]
 fn orders_on_isolated_rods_in_shear() {
     let alpha = 4.0;
-    let setup = || {
-        let side = 3;
-        let spacing = 2.0 * (1.0 + alpha) * 1.4 + 1.0;
-        let l = spacing * side as f64;
-        let d: Vec<f64> = (0..side * side)
-            .map(|i| if i % 2 == 1 { 1.4 } else { 1.0 })
-            .collect();
-        let mut o = Owned::new::<Euler>(l, alpha, &d);
-        let c = o.columns();
-        for i in 0..side * side {
-            c.x[i] = -0.5 * l + spacing * ((i % side) as f64 + 0.5);
-            c.y[i] = -0.5 * l + spacing * ((i / side) as f64 + 0.5);
-            let th = 0.3 + 0.33 * i as f64;
-            (c.ux[i], c.uy[i]) = (th.cos(), th.sin());
-        }
-        o
-    };
+    let setup = || isolated_rods::<Euler>(alpha, 3);
     // gdot dt from 0.02 to 0.16: errors well above rounding, well inside the asymptotic range.
     let orders = measured_orders(&setup, alpha, 0.2, 20.0, &[0.1, 0.2, 0.4, 0.8]);
     assert_orders(orders, "isolated rods");

@@ -57,6 +57,26 @@ impl Owned {
     }
 }
 
+/// `side` x `side` bidisperse rods on a square grid spaced so that no two can ever touch, with
+/// orientations 0.3 + 0.33 i: the smooth problem of the integrator tests (each rod on its own
+/// Jeffery orbit in shear).
+pub fn isolated_rods<S: Scheme>(alpha: f64, side: usize) -> Owned {
+    let spacing = 2.0 * (1.0 + alpha) * 1.4 + 1.0;
+    let l = spacing * side as f64;
+    let d: Vec<f64> = (0..side * side)
+        .map(|i| if i % 2 == 1 { 1.4 } else { 1.0 })
+        .collect();
+    let mut o = Owned::new::<S>(l, alpha, &d);
+    let c = o.columns();
+    for i in 0..side * side {
+        c.x[i] = -0.5 * l + spacing * ((i % side) as f64 + 0.5);
+        c.y[i] = -0.5 * l + spacing * ((i / side) as f64 + 0.5);
+        let th = 0.3 + 0.33 * i as f64;
+        (c.ux[i], c.uy[i]) = (th.cos(), th.sin());
+    }
+    o
+}
+
 /// The workspace root.
 pub fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
