@@ -16,22 +16,29 @@ fn orders_and_outputs_on_a_dilute_sheared_system() {
     .unwrap();
     let out = temp_dir("converge");
     let opts = ConvergeOptions {
-        integrators: vec![Integrator::Euler, Integrator::Heun, Integrator::Rk4],
+        integrators: vec![
+            Integrator::Euler,
+            Integrator::Heun,
+            Integrator::Rk4,
+            Integrator::Bs23,
+        ],
         dts: vec![0.1, 0.2, 0.4, 0.8],
         time: 8.0,
         averages_strain: 8.0,
         warmup_steps: Some(0),
         reference_dt: None,
+        tolerances: vec![1e-5, 1e-6, 1e-7, 1e-8],
         out: out.clone(),
     };
     let c = converge(&scene, &opts).unwrap();
-    assert_eq!(c.rows.len(), 12);
+    assert_eq!(c.rows.len(), 16);
     for (i, order) in &c.orders {
         let theory = match i {
             Integrator::Euler => 1.0,
             Integrator::Heun => 2.0,
             Integrator::Rk4 => 4.0,
-            Integrator::Bs23 => unreachable!("not in this ladder"),
+            // Error ~ tol and mean step ~ tol^(1/3): third order in the mean step.
+            Integrator::Bs23 => 3.0,
         };
         assert!(
             (order - theory).abs() <= 0.3,
@@ -43,9 +50,14 @@ fn orders_and_outputs_on_a_dilute_sheared_system() {
         assert!(text.len() > 200, "{name}");
     }
     let csv = std::fs::read_to_string(out.join("converge.csv")).unwrap();
-    assert_eq!(csv.lines().count(), 13);
+    assert_eq!(csv.lines().count(), 17);
     assert!(std::fs::read_to_string(out.join("converge.svg"))
         .unwrap()
         .contains("<polyline"));
-    assert!(c.reference_s2.is_some() && c.rows.iter().all(|r| r.s2.is_some()));
+    // The averages sample the same times in every run, adaptive or not.
+    assert_eq!(c.reference_samples, 50);
+    assert!(
+        c.rows.iter().all(|r| r.samples == c.reference_samples),
+        "sample counts differ"
+    );
 }

@@ -38,6 +38,8 @@ pub struct ConvergeOptions {
     pub warmup_steps: Option<u64>,
     /// dt of the RK4 reference (default: the smallest dt of the ladder / 8).
     pub reference_dt: Option<f64>,
+    /// The tolerance ladder of adaptive integrators (their first step is the scene's dt).
+    pub tolerances: Vec<f64>,
     pub out: PathBuf,
 }
 
@@ -45,7 +47,10 @@ pub struct ConvergeOptions {
 #[derive(Clone, Debug)]
 pub struct Row {
     pub integrator: Integrator,
+    /// The step (for adaptive schemes: the mean accepted step over the interval).
     pub dt: f64,
+    /// The tolerance of an adaptive scheme.
+    pub tolerance: Option<f64>,
     pub wall_seconds: f64,
     pub ns_per_particle_step: f64,
     pub max_position_error: f64,
@@ -54,6 +59,8 @@ pub struct Row {
     pub rms_angle_error: f64,
     pub s2: Option<Estimate>,
     pub pressure: Option<Estimate>,
+    /// Samples in the run averages (the same times in every run).
+    pub samples: u64,
 }
 
 impl Row {
@@ -70,6 +77,7 @@ pub struct Converge {
     pub reference_dt: f64,
     pub reference_s2: Option<Estimate>,
     pub reference_pressure: Option<Estimate>,
+    pub reference_samples: u64,
     /// Empirical order of each integrator: slope of log(trajectory error) against log(dt), the
     /// trajectory error being the larger of the max position error (in D_s) and the max angle
     /// error (in radians).
@@ -145,6 +153,62 @@ fn run_from(
     ))
 }
 
+/// Runs an adaptive scheme from `start` for `time` (ending exactly there), sampling every
+/// `sample_time` when asked. Returns the state, the wall time, the averages and the steps taken.
+fn run_adaptive(
+    scene: &Scene,
+    start: &State,
+    time: f64,
+    sample_time: Option<f64>,
+) -> Result<(State, f64, Option<RunAverages>, u64), String> {
+    let mut bufs = Buffers::for_scene(scene).map_err(|e| explain(&e, scene))?;
+    bufs.header = start.header;
+    bufs.arena.copy_from_slice(&start.arena);
+    let mut averages = sample_time.map(|_| RunAverages::new(scene.gdot(), 0));
+    let wall = with_engine(scene, &mut bufs, Start::AsIs, |e| -> Result<f64, String> {
+        let t = Instant::now();
+        let target = e.header().time + time;
+        let err = |x: shearsim_core::Error| explain(&x, scene);
+        match (sample_time, averages.as_mut()) {
+            (Some(every), Some(avg)) => {
+                // Sample times from the start, not accumulated: the same times as a fixed-step run.
+                let t0 = e.header().time;
+                let samples = (time / every).round().max(1.0) as u64;
+                for j in 0..samples {
+                    let next = if j + 1 == samples {
+                        target
+                    } else {
+                        t0 + (j + 1) as f64 * every
+                    };
+                    e.set_time_limit(next);
+                    avg.push(&e.step_observed().map_err(err)?);
+                    while e.header().time < next {
+                        e.step().map_err(err)?;
+                    }
+                }
+            }
+            _ => {
+                e.set_time_limit(target);
+                while e.header().time < target {
+                    e.step().map_err(err)?;
+                }
+            }
+        }
+        Ok(t.elapsed().as_secs_f64())
+    })
+    .map_err(|e| explain(&e, scene))??;
+    let steps = bufs.header.step - start.header.step;
+    Ok((
+        State {
+            header: bufs.header,
+            arena: bufs.arena,
+        },
+        wall,
+        averages,
+        steps,
+    ))
+}
+
 fn whole_steps(interval: f64, dt: f64) -> Result<u64, String> {
     let k = interval / dt;
     let r = k.round();
@@ -212,12 +276,8 @@ pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, Strin
     if opts.dts.is_empty() || opts.integrators.is_empty() {
         return Err("give at least one dt and one integrator".into());
     }
-    if let Some(i) = opts.integrators.iter().find(|i| i.adaptive()) {
-        return Err(format!(
-            "--integrators {}: the converge ladder is in dt, for fixed-step integrators (euler, heun, rk4); \
-             a tolerance ladder for adaptive ones is not implemented yet",
-            i.name()
-        ));
+    if opts.integrators.iter().any(|i| i.adaptive()) && opts.tolerances.is_empty() {
+        return Err("an adaptive integrator needs a tolerance ladder (--tolerances)".into());
     }
     std::fs::create_dir_all(&opts.out)
         .map_err(|e| format!("cannot create {}: {e}", opts.out.display()))?;
@@ -266,7 +326,37 @@ pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, Strin
     let ref_summary = summary(&reference_avg);
 
     let mut rows = Vec::new();
-    for &integrator in &opts.integrators {
+    for &integrator in opts.integrators.iter().filter(|i| i.adaptive()) {
+        for &tol in &opts.tolerances {
+            let mut s = with_integrator(&base, integrator, base.run.dt);
+            s.run.tolerance = Some(tol);
+            // Let the tolerance, not a step cap, choose the steps.
+            s.run.dt_max = Some(10.0 * largest);
+            let (end, wall, _, steps) = run_adaptive(&s, &warm, opts.time, None)?;
+            let (pmax, prms, amax, arms) = errors(&end, &reference);
+            let avg = if opts.averages_strain > 0.0 {
+                run_adaptive(&s, &warm, averages_time, Some(sample_time))?.2
+            } else {
+                None
+            };
+            let sum = summary(&avg);
+            rows.push(Row {
+                integrator,
+                dt: opts.time / steps.max(1) as f64,
+                tolerance: Some(tol),
+                wall_seconds: wall,
+                ns_per_particle_step: wall * 1e9 / (steps.max(1) as f64 * base.particles.n as f64),
+                max_position_error: pmax,
+                rms_position_error: prms,
+                max_angle_error: amax,
+                rms_angle_error: arms,
+                s2: sum.map(|x| x.s2_tensor),
+                pressure: sum.map(|x| x.pressure),
+                samples: sum.map_or(0, |x| x.samples),
+            });
+        }
+    }
+    for &integrator in opts.integrators.iter().filter(|i| !i.adaptive()) {
         for &dt in &opts.dts {
             let s = with_integrator(&base, integrator, dt);
             let steps = whole_steps(opts.time, dt)?;
@@ -282,6 +372,7 @@ pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, Strin
             rows.push(Row {
                 integrator,
                 dt,
+                tolerance: None,
                 wall_seconds: wall,
                 ns_per_particle_step: wall * 1e9 / (steps as f64 * base.particles.n as f64),
                 max_position_error: pmax,
@@ -290,6 +381,7 @@ pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, Strin
                 rms_angle_error: arms,
                 s2: sum.map(|x| x.s2_tensor),
                 pressure: sum.map(|x| x.pressure),
+                samples: sum.map_or(0, |x| x.samples),
             });
         }
     }
@@ -310,6 +402,7 @@ pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, Strin
         reference_dt,
         reference_s2: ref_summary.map(|x| x.s2_tensor),
         reference_pressure: ref_summary.map(|x| x.pressure),
+        reference_samples: ref_summary.map_or(0, |x| x.samples),
         orders,
         files: Vec::new(),
     };
@@ -329,7 +422,7 @@ fn write_outputs(
     opts: &ConvergeOptions,
 ) -> Result<Vec<PathBuf>, String> {
     let mut csv = String::from(
-        "integrator,dt,wall_seconds,ns_per_particle_step,max_position_error,rms_position_error,max_angle_error,rms_angle_error,s2,s2_error,s2_minus_reference,pressure,pressure_error,pressure_minus_reference\n",
+        "integrator,tolerance,dt,wall_seconds,ns_per_particle_step,max_position_error,rms_position_error,max_angle_error,rms_angle_error,s2,s2_error,s2_minus_reference,pressure,pressure_error,pressure_minus_reference\n",
     );
     let diff = |e: Option<Estimate>, r: Option<Estimate>| match (e, r) {
         (Some(e), Some(r)) => format!("{:.3e}", e.mean - r.mean),
@@ -339,8 +432,9 @@ fn write_outputs(
     for r in &c.rows {
         let _ = writeln!(
             csv,
-            "{},{},{:e},{:.3},{:e},{:e},{:e},{:e},{},{},{},{},{},{}",
+            "{},{},{},{:e},{:.3},{:e},{:e},{:e},{:e},{},{},{},{},{},{}",
             name(r.integrator),
+            r.tolerance.map_or(String::new(), |t| format!("{t:e}")),
             r.dt,
             r.wall_seconds,
             r.ns_per_particle_step,
@@ -363,13 +457,14 @@ fn write_outputs(
     let _ = writeln!(md, "# Error against run time\n");
     let _ = writeln!(md, "Scene: N = {}, alpha = {}, phi = {}, gdot = {:e}. Trajectory interval {} t0 from a common warmed-up state; reference RK4 at dt = {}; averages over strain {}.\n",
         p.n, p.alpha, p.phi, scene.gdot(), opts.time, c.reference_dt, opts.averages_strain);
-    let _ = writeln!(md, "| integrator | dt | wall s | ns/particle-step | max pos. error | rms pos. error | max angle error | S2 | S2 - ref | p | p - ref |");
-    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(md, "| integrator | tolerance | dt (mean for adaptive) | wall s | ns/particle-step | max pos. error | rms pos. error | max angle error | S2 | S2 - ref | p | p - ref |");
+    let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &c.rows {
         let _ = writeln!(
             md,
-            "| {} | {} | {:.3} | {:.1} | {:.2e} | {:.2e} | {:.2e} | {} | {} | {} | {} |",
+            "| {} | {} | {:.4} | {:.3} | {:.1} | {:.2e} | {:.2e} | {:.2e} | {} | {} | {} | {} |",
             name(r.integrator),
+            r.tolerance.map_or("-".to_string(), |t| format!("{t:e}")),
             r.dt,
             r.wall_seconds,
             r.ns_per_particle_step,

@@ -62,9 +62,12 @@ struct ConvergeArgs {
     /// The dt ladder, comma separated; the interval must be a whole number of each.
     #[arg(long, value_delimiter = ',', default_value = "0.005,0.01,0.02,0.04")]
     dt: Vec<f64>,
-    /// Integrators to compare, comma separated: euler, heun, rk4.
-    #[arg(long, value_delimiter = ',', default_value = "euler,heun,rk4")]
+    /// Integrators to compare, comma separated: euler, heun, rk4, bs23.
+    #[arg(long, value_delimiter = ',', default_value = "euler,heun,rk4,bs23")]
     integrators: Vec<String>,
+    /// The tolerance ladder of the adaptive integrator (bs23), comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "1e-5,1e-6,1e-7,1e-8")]
+    tolerances: Vec<f64>,
     /// Trajectory interval in t0 (short: before chaos dominates).
     #[arg(long, value_name = "T", default_value_t = 1.0)]
     time: f64,
@@ -391,6 +394,7 @@ fn run_converge(a: ConvergeArgs) -> Result<ExitCode, String> {
         averages_strain: a.averages_strain,
         warmup_steps: a.warmup_steps,
         reference_dt: a.reference_dt,
+        tolerances: a.tolerances.clone(),
         out,
     };
     let c = shearsim::converge::converge(&scene, &opts)?;
