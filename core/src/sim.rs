@@ -872,6 +872,20 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         }
     }
 
+    /// Saves the start of a multi-stage step: x, y, ux, uy and the first-stage velocities into
+    /// the first seven saved columns (restored by [`Sim::restore_saved`]).
+    fn save_start(&mut self) {
+        let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &mut self.saved;
+        let c = &self.cols;
+        xs.copy_from_slice(c.x);
+        ys.copy_from_slice(c.y);
+        uxs.copy_from_slice(c.ux);
+        uys.copy_from_slice(c.uy);
+        vx0.copy_from_slice(self.vx);
+        vy0.copy_from_slice(self.vy);
+        w0.copy_from_slice(self.w);
+    }
+
     /// Puts back the configuration saved at the start of a multi-stage step (after a failed stage:
     /// the last good state stays in place).
     fn restore_saved(&mut self) {
@@ -898,17 +912,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     ) -> Result<(), Error> {
         let n = self.n();
         let half = self.box_at(advance_offset(self.header.le_offset, 0.5 * dstrain));
-        {
-            let [xs, ys, uxs, uys, ax, ay, aw, ..] = &mut self.saved;
-            let c = &self.cols;
-            xs.copy_from_slice(c.x);
-            ys.copy_from_slice(c.y);
-            uxs.copy_from_slice(c.ux);
-            uys.copy_from_slice(c.uy);
-            ax.copy_from_slice(self.vx);
-            ay.copy_from_slice(self.vy);
-            aw.copy_from_slice(self.w);
-        }
+        self.save_start();
         let stages: [(f64, f64, f64, &LeesEdwards); 3] = [
             (0.5 * dt, 2.0, strain0 + 0.5 * dstrain, &half),
             (0.5 * dt, 2.0, strain0 + 0.5 * dstrain, &half),
@@ -973,17 +977,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             }
             *wsum = s;
         }
-        {
-            let c = &self.cols;
-            let sv = &mut self.saved;
-            sv[0].copy_from_slice(c.x);
-            sv[1].copy_from_slice(c.y);
-            sv[2].copy_from_slice(c.ux);
-            sv[3].copy_from_slice(c.uy);
-            sv[4].copy_from_slice(self.vx);
-            sv[5].copy_from_slice(self.vy);
-            sv[6].copy_from_slice(self.w);
-        }
+        self.save_start();
         let mut h = self.header.dt;
         loop {
             let room = self.time_limit - self.header.time;
@@ -1157,16 +1151,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             self.rk4_stages(dt, strain0, dstrain, &bx1)?;
         } else {
             // Predictor: q* = q + dt V(q, t), left unwrapped so that V(q*) uses the same image.
+            self.save_start();
             {
-                let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &mut self.saved;
+                let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &self.saved;
                 let c = &mut self.cols;
-                xs.copy_from_slice(c.x);
-                ys.copy_from_slice(c.y);
-                uxs.copy_from_slice(c.ux);
-                uys.copy_from_slice(c.uy);
-                vx0.copy_from_slice(self.vx);
-                vy0.copy_from_slice(self.vy);
-                w0.copy_from_slice(self.w);
                 for i in 0..n {
                     c.x[i] = xs[i] + dt * vx0[i];
                     c.y[i] = ys[i] + dt * vy0[i];

@@ -114,6 +114,11 @@ fn warm_start(scene: &Scene, steps: u64) -> Result<State, String> {
     })
 }
 
+/// Buffers for `scene` holding the state `start`.
+fn buffers_at(scene: &Scene, start: &State) -> Result<Buffers, String> {
+    Buffers::holding(scene, start.header, &start.arena)
+}
+
 /// Runs from `start` for `steps` steps; with `sample_every`, also accumulates run averages.
 fn run_from(
     scene: &Scene,
@@ -121,9 +126,7 @@ fn run_from(
     steps: u64,
     sample_every: Option<u64>,
 ) -> Result<(State, f64, Option<RunAverages>), String> {
-    let mut bufs = Buffers::for_scene(scene).map_err(|e| explain(&e, scene))?;
-    bufs.header = start.header;
-    bufs.arena.copy_from_slice(&start.arena);
+    let mut bufs = buffers_at(scene, start)?;
     let mut averages = sample_every.map(|_| RunAverages::new(scene.gdot(), 0));
     let wall = with_engine(scene, &mut bufs, Start::AsIs, |e| -> Result<f64, String> {
         let t = Instant::now();
@@ -161,9 +164,7 @@ fn run_adaptive(
     time: f64,
     sample_time: Option<f64>,
 ) -> Result<(State, f64, Option<RunAverages>, u64), String> {
-    let mut bufs = Buffers::for_scene(scene).map_err(|e| explain(&e, scene))?;
-    bufs.header = start.header;
-    bufs.arena.copy_from_slice(&start.arena);
+    let mut bufs = buffers_at(scene, start)?;
     let mut averages = sample_time.map(|_| RunAverages::new(scene.gdot(), 0));
     let wall = with_engine(scene, &mut bufs, Start::AsIs, |e| -> Result<f64, String> {
         let t = Instant::now();

@@ -154,6 +154,23 @@ impl Buffers {
     }
 }
 
+impl Buffers {
+    /// The buffers of `scene` holding a given state (from a checkpoint, a trace, an earlier run).
+    pub fn holding(scene: &Scene, header: Header, arena: &[f64]) -> Result<Buffers, String> {
+        let mut bufs = Buffers::for_scene(scene).map_err(|e| explain(&e, scene))?;
+        if bufs.arena.len() != arena.len() {
+            return Err(format!(
+                "the state ({} words) does not fit the scene's layout ({} words)",
+                arena.len(),
+                bufs.arena.len()
+            ));
+        }
+        bufs.header = header;
+        bufs.arena.copy_from_slice(arena);
+        Ok(bufs)
+    }
+}
+
 /// How the positions of a run begin.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Start {

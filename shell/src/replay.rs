@@ -179,9 +179,7 @@ pub fn replay(
             "--to {end} is before the replay's start (step {start_step})"
         ));
     }
-    let mut bufs = Buffers::for_scene(&scene).map_err(|e| explain(&e, &scene))?;
-    bufs.header = ck.header;
-    bufs.arena.copy_from_slice(&ck.arena);
+    let mut bufs = Buffers::holding(&scene, ck.header, &ck.arena)?;
     let mut cmp = Comparator {
         recorded: t.messages.iter().map(|m| (m.sequence, m)).collect(),
         next: ck.driver.sequence,

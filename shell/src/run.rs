@@ -272,15 +272,8 @@ pub fn resume(
     let trace_name = format!("trace.from-{step}.mcap");
     prepare_output(&opts.out, &[&trace_name], opts.force)?;
     check_space(&opts.out, &scene, step, opts.trace)?;
-    let mut bufs = Buffers::for_scene(&scene)
-        .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
-    if bufs.arena.len() != ck.arena.len() {
-        return Err(RunError(
-            "checkpoint state does not fit its scene's layout".into(),
-        ));
-    }
-    bufs.header = ck.header;
-    bufs.arena.copy_from_slice(&ck.arena);
+    let bufs = Buffers::holding(&scene, ck.header, &ck.arena)
+        .map_err(|e| RunError(format!("checkpoint: {e}")))?;
     let trace = opts.out.join(trace_name);
     execute(
         &scene,

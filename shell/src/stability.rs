@@ -137,9 +137,7 @@ struct Prepared {
 }
 
 fn stable(s: &Scene, start: &Prepared, steps: u64) -> Result<bool, String> {
-    let mut bufs = Buffers::for_scene(s).map_err(|e| explain(&e, s))?;
-    bufs.header = start.header;
-    bufs.arena.copy_from_slice(&start.arena);
+    let mut bufs = Buffers::holding(s, start.header, &start.arena)?;
     with_engine(s, &mut bufs, Start::AsIs, |e| -> Result<bool, String> {
         match e.steps(steps) {
             Ok(()) => {}
