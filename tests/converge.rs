@@ -28,6 +28,7 @@ fn orders_and_outputs_on_a_dilute_sheared_system() {
         warmup_steps: Some(0),
         reference_dt: None,
         tolerances: vec![1e-5, 1e-6, 1e-7, 1e-8],
+        repeats: 3,
         out: out.clone(),
     };
     let c = converge(&scene, &opts).unwrap();
@@ -39,6 +40,7 @@ fn orders_and_outputs_on_a_dilute_sheared_system() {
             Integrator::Rk4 => 4.0,
             // Error ~ tol and mean step ~ tol^(1/3): third order in the mean step.
             Integrator::Bs23 => 3.0,
+            Integrator::Implicit => 1.0,
         };
         assert!(
             (order - theory).abs() <= 0.3,
@@ -51,6 +53,12 @@ fn orders_and_outputs_on_a_dilute_sheared_system() {
     }
     let csv = std::fs::read_to_string(out.join("converge.csv")).unwrap();
     assert_eq!(csv.lines().count(), 17);
+    // Heun at 0.2 is in the ladder: the summary names the fastest run reaching its accuracy, and
+    // that run is at least as accurate.
+    let md = std::fs::read_to_string(out.join("converge.md")).unwrap();
+    assert!(md.contains("Fastest to Heun dt = 0.02") == c.rows.iter().any(|r| r.dt == 0.02));
+    let line = shearsim::converge::fastest_to_heun(&c, 0.2).expect("heun 0.2 is in the table");
+    assert!(line.contains("faster"), "{line}");
     assert!(std::fs::read_to_string(out.join("converge.svg"))
         .unwrap()
         .contains("<polyline"));

@@ -59,6 +59,36 @@ fn skin_and_cell_size_change_no_bit() {
     assert!(builds.len() >= 3, "list build counts {builds:?}");
 }
 
+/// The same for every integrator: the implicit scheme's contact linearisation and solve and the
+/// adaptive scheme's step-size decisions see pairs in the canonical order whatever the list.
+#[test]
+fn skin_changes_no_bit_for_any_integrator() {
+    use shearsim::scene::Integrator;
+    for integrator in [
+        Integrator::Euler,
+        Integrator::Rk4,
+        Integrator::Bs23,
+        Integrator::Implicit,
+    ] {
+        let mut base = Scene::from_toml(SCENE).unwrap();
+        base.run.integrator = integrator;
+        base.run.steps = Some(600);
+        let (_, reference, _) = run(&base);
+        for (skin, cell) in [(0.1, 0.0), (1.5, 4.0)] {
+            let mut s = base.clone();
+            s.neighbours.skin = skin;
+            s.neighbours.cell_size = cell;
+            let (_, h, _) = run(&s);
+            assert_eq!(
+                h,
+                reference,
+                "{}: skin {skin}, cell size {cell}",
+                integrator.name()
+            );
+        }
+    }
+}
+
 #[test]
 fn debug_and_release_builds_are_bit_identical() {
     let scene = workspace().join("fixtures/scenes/quick.toml");

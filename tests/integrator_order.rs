@@ -1,6 +1,7 @@
 //! The measured order of each integrator: the slope of the trajectory error against dt, on
 //! stretches where the dynamics is smooth, is within 0.3 of the theoretical order (Euler 1,
-//! Heun 2, RK4 4).
+//! Heun 2, RK4 4, linearly implicit Euler 1). On the isolated rods there are no contacts and the
+//! implicit step is the explicit one; on the overlapping pair its contact linearisation is used.
 //!
 //! Two smooth stretches: (a) isolated rods (alpha = 4) in simple shear, where the orientation
 //! follows Jeffery's smooth periodic orbit; (b) a pair of overlapping rods relaxing without flow
@@ -10,7 +11,7 @@
 //! smallest measured one by a factor 16^4 for RK4 and more for the others.
 
 use shearsim_core::contact::Spherocylinder;
-use shearsim_core::sim::{Euler, Heun, Params, Rk4, Scheme};
+use shearsim_core::sim::{Euler, Heun, Implicit, Params, Rk4, Scheme};
 use shearsim_tests::{isolated_rods, Owned};
 
 /// Final (x, y, angle) of every particle after time `t` with step `dt`.
@@ -68,7 +69,7 @@ fn measured_orders(
     gdot: f64,
     t: f64,
     dts: &[f64],
-) -> [f64; 3] {
+) -> [f64; 4] {
     let finest = dts.iter().copied().fold(f64::INFINITY, f64::min) / 16.0;
     let reference = trajectory::<Rk4>(setup, alpha, gdot, finest, t);
     let errs = |f: &dyn Fn(f64) -> Vec<f64>| -> Vec<f64> {
@@ -79,15 +80,24 @@ fn measured_orders(
     let e1 = errs(&|dt| trajectory::<Euler>(setup, alpha, gdot, dt, t));
     let e2 = errs(&|dt| trajectory::<Heun>(setup, alpha, gdot, dt, t));
     let e4 = errs(&|dt| trajectory::<Rk4>(setup, alpha, gdot, dt, t));
-    eprintln!("errors: euler {e1:?}\n        heun  {e2:?}\n        rk4   {e4:?}");
-    [slope(dts, &e1), slope(dts, &e2), slope(dts, &e4)]
+    let ei = errs(&|dt| trajectory::<Implicit>(setup, alpha, gdot, dt, t));
+    eprintln!(
+        "errors: euler {e1:?}\n        heun  {e2:?}\n        rk4   {e4:?}\n        implicit {ei:?}"
+    );
+    [
+        slope(dts, &e1),
+        slope(dts, &e2),
+        slope(dts, &e4),
+        slope(dts, &ei),
+    ]
 }
 
-fn assert_orders(orders: [f64; 3], what: &str) {
+fn assert_orders(orders: [f64; 4], what: &str) {
     for (measured, theory, name) in [
         (orders[0], 1.0, "Euler"),
         (orders[1], 2.0, "Heun"),
         (orders[2], 4.0, "RK4"),
+        (orders[3], 1.0, "linearly implicit Euler"),
     ] {
         assert!(
             (measured - theory).abs() <= 0.3,

@@ -49,6 +49,12 @@ pub enum Error {
     },
     /// An adaptive scheme shrank its step below any useful size without meeting its tolerance.
     StepSizeUnderflow { step: u64, dt: f64 },
+    /// The implicit integrator's linear solve did not converge (an ill-posed or exploding step).
+    LinearSolve {
+        step: u64,
+        iterations: usize,
+        residual: f64,
+    },
     /// The initial configuration could not be built without crossing spines.
     Placement { crossings: usize, rounds: usize },
     /// The state header does not describe a state this build can use.
@@ -103,6 +109,11 @@ impl fmt::Display for Error {
                 f,
                 "adaptive step size fell to {dt:e} at step {step} without meeting the tolerance; \
                  raise run.tolerance or look for a blow-up"
+            ),
+            Error::LinearSolve { step, iterations, residual } => write!(
+                f,
+                "the implicit step {step} did not converge: relative residual {residual:.3e} after \
+                 {iterations} conjugate-gradient iterations; lower run.dt"
             ),
             Error::Placement { crossings, rounds } => write!(
                 f,

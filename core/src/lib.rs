@@ -18,6 +18,7 @@ pub mod contact;
 pub mod dynamics;
 pub mod error;
 pub mod hash;
+pub mod implicit;
 pub mod init;
 pub mod lees_edwards;
 pub mod neighbours;

@@ -12,6 +12,7 @@ use rand_pcg::Pcg64;
 use crate::contact::PairKernel;
 use crate::dynamics::{HostFlow, HostRotation};
 use crate::error::Error;
+use crate::implicit::{self, Both, Recorder, System, Vec3};
 use crate::init;
 use crate::lees_edwards::{advance_offset, LeesEdwards};
 use crate::neighbours::{ListSettings, NeighbourList};
@@ -29,6 +30,8 @@ pub trait Scheme {
     const SAVED: usize;
     /// Whether the scheme chooses its own step size (error control).
     const ADAPTIVE: bool = false;
+    /// Whether the scheme solves the linearised implicit step (and needs a contact list).
+    const IMPLICIT: bool = false;
 }
 
 /// Forward Euler: q(t + dt) = q + dt V(q, t).
@@ -58,6 +61,19 @@ impl Scheme for Bs23 {
     const ADAPTIVE: bool = true;
 }
 
+/// Linearly implicit Euler with the Gauss-Newton contact Hessian (see [`crate::implicit`]): first
+/// order, one force evaluation and one conjugate-gradient solve a step, stable on stiff overlaps
+/// far past the explicit limit.
+pub struct Implicit;
+
+impl Scheme for Implicit {
+    const NAME: &'static str = "implicit";
+    const STAGES: usize = 1;
+    /// The solution, residual, search direction, its image and the preconditioner (3 each).
+    const SAVED: usize = 15;
+    const IMPLICIT: bool = true;
+}
+
 impl Scheme for Euler {
     const NAME: &'static str = "euler";
     const STAGES: usize = 1;
@@ -71,8 +87,8 @@ impl Scheme for Heun {
 
 /// Scratch columns per particle: mobilities (2), velocities (3), list reference positions (2).
 const BASE_SCRATCH: usize = 7;
-/// The most columns a scheme keeps across stages (Bs23: the start of the step and three stages).
-const MAX_SAVED: usize = 13;
+/// The most columns a scheme keeps across stages (Implicit: five vectors of the solve).
+const MAX_SAVED: usize = 15;
 
 /// The sizes of the buffers a scene needs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -86,18 +102,38 @@ pub struct Layout {
     pub lists: usize,
     pub max_cells: usize,
     pub neighbour_capacity: usize,
+    /// Contacts the implicit scheme can linearise in one step (0 for explicit schemes).
+    pub contacts: usize,
 }
 
 impl Layout {
     pub fn new<S: Scheme>(n: usize, max_cells: usize, neighbour_capacity: usize) -> Self {
         let cols = BASE_SCRATCH + S::SAVED;
-        Layout {
+        let layout = Layout {
             n,
             arena: crate::state::COLUMNS_2D.len() * n,
             scratch: cols * n,
             lists: (max_cells + 1) + n + (n + 1) + neighbour_capacity,
             max_cells,
             neighbour_capacity,
+            contacts: 0,
+        };
+        if S::IMPLICIT {
+            layout.with_contacts(implicit::DEFAULT_CONTACTS_PER_PARTICLE * n)
+        } else {
+            layout
+        }
+    }
+
+    /// The same layout with room for `contacts` linearised contacts (the implicit scheme).
+    pub fn with_contacts(self, contacts: usize) -> Self {
+        Layout {
+            scratch: self.scratch - implicit::CONTACT_F64 * self.contacts
+                + implicit::CONTACT_F64 * contacts,
+            lists: self.lists - implicit::CONTACT_U32 * self.contacts
+                + implicit::CONTACT_U32 * contacts,
+            contacts,
+            ..self
         }
     }
 
@@ -156,6 +192,9 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     vy: &'a mut [f64],
     w: &'a mut [f64],
     saved: [&'a mut [f64]; MAX_SAVED],
+    /// The implicit scheme's linearised contacts (empty for the others).
+    contact_ij: &'a mut [u32],
+    contact_g: &'a mut [f64],
     list: NeighbourList<'a>,
     kernel: K,
     flow: HostFlow,
@@ -213,9 +252,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         header.validate()?;
         params.validate()?;
         let n = header.n as usize;
-        if layout.n != n
-            || *layout != Layout::new::<S>(n, layout.max_cells, layout.neighbour_capacity)
-        {
+        let mut expected = Layout::new::<S>(n, layout.max_cells, layout.neighbour_capacity);
+        if S::IMPLICIT {
+            expected = expected.with_contacts(layout.contacts);
+        }
+        if layout.n != n || *layout != expected {
             return Err(Error::BufferLength {
                 which: "layout (particle count or scheme)",
                 have: layout.n,
@@ -257,6 +298,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 rest = b;
             }
         }
+        let contact_g = rest;
         let alpha = header.alpha;
         for i in 0..n {
             let m = Mobility::new(alpha, cols.diameter[i]);
@@ -265,7 +307,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         }
         let (cell_start, rest) = split(lists, layout.max_cells + 1);
         let (cell_members, rest) = split(rest, n);
-        let (row_start, nbrs) = split(rest, n + 1);
+        let (row_start, rest) = split(rest, n + 1);
+        let (nbrs, contact_ij) = split(rest, layout.neighbour_capacity);
         let settings = ListSettings {
             skin: params.skin,
             min_cell: params.cell_size,
@@ -300,6 +343,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             vy,
             w,
             saved,
+            contact_ij,
+            contact_g,
             list,
             kernel,
             flow: HostFlow::simple_shear(params.gdot),
@@ -822,7 +867,12 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let mut stats = ContactStats::default();
         let (nematic, angle_sum, head) = self.pre_sample();
         let bx = self.box_at(self.header.le_offset);
-        self.evaluate(&bx, self.header.strain, &mut stats)?;
+        // Not a step: the displacement guard (dt times the speed) does not apply.
+        let dt = self.dt;
+        self.dt = 0.0;
+        let result = self.evaluate(&bx, self.header.strain, &mut stats);
+        self.dt = dt;
+        result?;
         let mut wsum = 0.0;
         for &w in self.w.iter() {
             wsum += w;
@@ -1113,11 +1163,128 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         hd.le_offset = offset1;
     }
 
+    /// One linearly implicit Euler step (see [`crate::implicit`]): forces and the contacts'
+    /// linearisation at q0, the explicit Euler displacement as the first guess, a conjugate-
+    /// gradient solve, then the update. The guard checks the solved displacement (less the affine
+    /// flow) against the skin; the state is untouched when the step fails.
+    fn implicit_step<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
+        let dt = self.dt;
+        let dstrain = self.flow.shear_rate() * dt;
+        let (strain0, offset0) = (self.header.strain, self.header.le_offset);
+        let offset1 = advance_offset(offset0, dstrain);
+        let (bx0, bx1) = (self.box_at(offset0), self.box_at(offset1));
+        let mut rec = Recorder {
+            ij: core::mem::take(&mut self.contact_ij),
+            g: core::mem::take(&mut self.contact_g),
+            count: 0,
+            overflow: 0,
+            flow: self.flow,
+            dt,
+        };
+        // The explicit guard (dt times the speed) does not bound an implicit step; the solved
+        // displacement is checked below instead.
+        self.dt = 0.0;
+        let result = self.evaluate(&bx0, strain0, &mut Both(obs, &mut rec));
+        self.dt = dt;
+        let (count, overflow) = (rec.count, rec.overflow);
+        self.contact_ij = rec.ij;
+        self.contact_g = rec.g;
+        result?;
+        if overflow > 0 {
+            return Err(Error::Capacity {
+                which: "contact list (implicit integrator)",
+                have: count,
+                need: count + overflow,
+            });
+        }
+        if O::ACTIVE {
+            let mut s = 0.0;
+            for &w in self.w.iter() {
+                s += w;
+            }
+            *wsum = s;
+        }
+        let n = self.n();
+        let [yx, yy, yt, rx, ry, rt, px, py, pt, ax, ay, at, dx, dy, dtt, ..] = &mut self.saved;
+        let c = &mut self.cols;
+        for i in 0..n {
+            let (hx, hy) = self.flow.velocity(c.x[i], c.y[i]);
+            yx[i] = dt * (self.vx[i] - hx);
+            yy[i] = dt * (self.vy[i] - hy);
+            yt[i] = dt * self.w[i];
+        }
+        let system = System {
+            ij: self.contact_ij,
+            g: self.contact_g,
+            count,
+            mt: self.mob_t,
+            mr: self.mob_r,
+            dt,
+        };
+        let mut y = Vec3 {
+            x: yx,
+            y: yy,
+            t: yt,
+        };
+        let v = |x, y, t| Vec3 { x, y, t };
+        let work = [
+            v(&mut **rx, &mut **ry, &mut **rt),
+            v(&mut **px, &mut **py, &mut **pt),
+            v(&mut **ax, &mut **ay, &mut **at),
+            v(&mut **dx, &mut **dy, &mut **dtt),
+        ];
+        system.solve(&mut y, work, self.header.step)?;
+        let (mut fastest, mut d2max) = (0, 0.0);
+        for i in 0..n {
+            if !(y.x[i].is_finite() && y.y[i].is_finite() && y.t[i].is_finite()) {
+                return Err(Error::NonFinite {
+                    step: self.header.step,
+                    particle: i,
+                    field: "implicit displacement",
+                });
+            }
+            let d2 = y.x[i] * y.x[i] + y.y[i] * y.y[i];
+            if d2 > d2max {
+                (fastest, d2max) = (i, d2);
+            }
+        }
+        let displacement = libm::sqrt(d2max);
+        if displacement > self.max_step_displacement {
+            return Err(Error::Unstable {
+                step: self.header.step,
+                particle: fastest,
+                displacement,
+                limit: self.max_step_displacement,
+            });
+        }
+        for i in 0..n {
+            let (hx, hy) = self.flow.velocity(c.x[i], c.y[i]);
+            let (xn, yn) = bx1.wrap(c.x[i] + (dt * hx + y.x[i]), c.y[i] + (dt * hy + y.y[i]));
+            c.x[i] = xn;
+            c.y[i] = yn;
+        }
+        for i in 0..n {
+            let (ux, uy) = rotate(c.ux[i], c.uy[i], y.t[i]);
+            c.ux[i] = ux;
+            c.uy[i] = uy;
+            c.angle[i] += y.t[i];
+        }
+        let hd = &mut *self.header;
+        hd.step += 1;
+        hd.time += dt;
+        hd.strain = strain0 + dstrain;
+        hd.le_offset = offset1;
+        Ok(())
+    }
+
     /// One step of the scheme; the first stage is observed by `obs`, and with an active observer
     /// the sum of the first-stage angular velocities is left in `wsum`.
     fn advance_with<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
         if S::ADAPTIVE {
             return self.bs23_step(obs, wsum);
+        }
+        if S::IMPLICIT {
+            return self.implicit_step(obs, wsum);
         }
         let dt = self.dt;
         let dstrain = self.flow.shear_rate() * dt;

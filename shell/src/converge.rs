@@ -40,7 +40,35 @@ pub struct ConvergeOptions {
     pub reference_dt: Option<f64>,
     /// The tolerance ladder of adaptive integrators (their first step is the scene's dt).
     pub tolerances: Vec<f64>,
+    /// Timed repetitions of each trajectory run: the table shows the median wall time (every
+    /// repetition must end in the same bits).
+    pub repeats: usize,
     pub out: PathBuf,
+}
+
+/// Runs `f` `repeats` times (at least once): its result and the median wall time. Every
+/// repetition must end in the same state, bit for bit.
+fn median_of<T>(
+    repeats: usize,
+    mut f: impl FnMut() -> Result<(State, f64, T), String>,
+) -> Result<(State, f64, T), String> {
+    let (first, wall, extra) = f()?;
+    let mut walls = vec![wall];
+    for _ in 1..repeats {
+        let (again, w, _) = f()?;
+        if again
+            .arena
+            .iter()
+            .zip(&first.arena)
+            .any(|(a, b)| a.to_bits() != b.to_bits())
+            || again.header != first.header
+        {
+            return Err("a repeated run ended in a different state: determinism is broken".into());
+        }
+        walls.push(w);
+    }
+    walls.sort_by(f64::total_cmp);
+    Ok((first, walls[walls.len() / 2], extra))
 }
 
 /// One (integrator, dt) of the table.
@@ -333,7 +361,9 @@ pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, Strin
             s.run.tolerance = Some(tol);
             // Let the tolerance, not a step cap, choose the steps.
             s.run.dt_max = Some(10.0 * largest);
-            let (end, wall, _, steps) = run_adaptive(&s, &warm, opts.time, None)?;
+            let (end, wall, steps) = median_of(opts.repeats, || {
+                run_adaptive(&s, &warm, opts.time, None).map(|(e, w, _, k)| (e, w, k))
+            })?;
             let (pmax, prms, amax, arms) = errors(&end, &reference);
             let avg = if opts.averages_strain > 0.0 {
                 run_adaptive(&s, &warm, averages_time, Some(sample_time))?.2
@@ -361,7 +391,7 @@ pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, Strin
         for &dt in &opts.dts {
             let s = with_integrator(&base, integrator, dt);
             let steps = whole_steps(opts.time, dt)?;
-            let (end, wall, _) = run_from(&s, &warm, steps, None)?;
+            let (end, wall, _) = median_of(opts.repeats, || run_from(&s, &warm, steps, None))?;
             let (pmax, prms, amax, arms) = errors(&end, &reference);
             let avg = if opts.averages_strain > 0.0 {
                 let k = whole_steps(sample_time, dt)?;
@@ -411,6 +441,34 @@ pub fn converge(scene: &Scene, opts: &ConvergeOptions) -> Result<Converge, Strin
     Ok(c)
 }
 
+/// Which run reaches the trajectory accuracy of Heun at `dt` in the least wall time, and by what
+/// factor it beats Heun there (None when Heun at that dt is not in the table).
+pub fn fastest_to_heun(c: &Converge, dt: f64) -> Option<String> {
+    let heun = c
+        .rows
+        .iter()
+        .find(|r| r.integrator == Integrator::Heun && r.dt == dt)?;
+    let target = heun.trajectory_error();
+    let best = c
+        .rows
+        .iter()
+        .filter(|r| r.trajectory_error() <= target)
+        .min_by(|a, b| a.wall_seconds.total_cmp(&b.wall_seconds))?;
+    let how = match best.tolerance {
+        Some(t) => format!("tolerance {t:e} (mean dt {:.4})", best.dt),
+        None => format!("dt = {}", best.dt),
+    };
+    Some(format!(
+        "Fastest to Heun dt = {dt}'s accuracy ({target:.2e}): {} at {how}, error {:.2e}, median wall \
+         {:.4} s against Heun's {:.4} s: {:.2}x faster.",
+        name(best.integrator),
+        best.trajectory_error(),
+        best.wall_seconds,
+        heun.wall_seconds,
+        heun.wall_seconds / best.wall_seconds
+    ))
+}
+
 fn fmt_est(e: Option<Estimate>) -> String {
     e.map_or(String::new(), |e| {
         format!("{:.6} ± {:.1e}", e.mean, e.error)
@@ -456,8 +514,8 @@ fn write_outputs(
     let mut md = String::new();
     let p = &scene.particles;
     let _ = writeln!(md, "# Error against run time\n");
-    let _ = writeln!(md, "Scene: N = {}, alpha = {}, phi = {}, gdot = {:e}. Trajectory interval {} t0 from a common warmed-up state; reference RK4 at dt = {}; averages over strain {}.\n",
-        p.n, p.alpha, p.phi, scene.gdot(), opts.time, c.reference_dt, opts.averages_strain);
+    let _ = writeln!(md, "Scene: N = {}, alpha = {}, phi = {}, gdot = {:e}. Trajectory interval {} t0 from a common warmed-up state; reference RK4 at dt = {}; averages over strain {}. Wall times: the median of {} timed repetitions (bit-identical ends).\n",
+        p.n, p.alpha, p.phi, scene.gdot(), opts.time, c.reference_dt, opts.averages_strain, opts.repeats.max(1));
     let _ = writeln!(md, "| integrator | tolerance | dt (mean for adaptive) | wall s | ns/particle-step | max pos. error | rms pos. error | max angle error | S2 | S2 - ref | p | p - ref |");
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in &c.rows {
@@ -484,6 +542,9 @@ fn write_outputs(
         fmt_est(rs),
         fmt_est(rp)
     );
+    if let Some(f) = fastest_to_heun(c, 0.02) {
+        let _ = writeln!(md, "{f}\n");
+    }
     let _ = writeln!(
         md,
         "Empirical orders (slope of log trajectory error, the larger of max position and max angle error, against log dt):\n"

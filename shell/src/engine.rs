@@ -4,7 +4,9 @@
 use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
 use shearsim_core::init;
 use shearsim_core::observe::Sample;
-use shearsim_core::sim::{Bs23, Euler, Heun, Layout, Params, Placement, Rk4, Scheme, Sim};
+use shearsim_core::sim::{
+    Bs23, Euler, Heun, Implicit, Layout, Params, Placement, Rk4, Scheme, Sim,
+};
 use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
@@ -138,6 +140,13 @@ impl Buffers {
             Integrator::Heun => Layout::new::<Heun>(n, max_cells, capacity),
             Integrator::Rk4 => Layout::new::<Rk4>(n, max_cells, capacity),
             Integrator::Bs23 => Layout::new::<Bs23>(n, max_cells, capacity),
+            Integrator::Implicit => {
+                let layout = Layout::new::<Implicit>(n, max_cells, capacity);
+                match scene.neighbours.contacts_per_particle {
+                    Some(c) => layout.with_contacts((c * n as f64).ceil() as usize),
+                    None => layout,
+                }
+            }
         };
         let mut arena = vec![0.0; layout.arena];
         {
@@ -236,10 +245,14 @@ pub fn with_engine<R>(
         (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, p, m, a, start, f),
         (true, Integrator::Rk4) => go::<Disk, Rk4, R>(bufs, Disk, p, m, a, start, f),
         (true, Integrator::Bs23) => go::<Disk, Bs23, R>(bufs, Disk, p, m, a, start, f),
+        (true, Integrator::Implicit) => go::<Disk, Implicit, R>(bufs, Disk, p, m, a, start, f),
         (false, Integrator::Euler) => go::<Spherocylinder, Euler, R>(bufs, rods, p, m, a, start, f),
         (false, Integrator::Heun) => go::<Spherocylinder, Heun, R>(bufs, rods, p, m, a, start, f),
         (false, Integrator::Rk4) => go::<Spherocylinder, Rk4, R>(bufs, rods, p, m, a, start, f),
         (false, Integrator::Bs23) => go::<Spherocylinder, Bs23, R>(bufs, rods, p, m, a, start, f),
+        (false, Integrator::Implicit) => {
+            go::<Spherocylinder, Implicit, R>(bufs, rods, p, m, a, start, f)
+        }
     }
 }
 
@@ -252,6 +265,14 @@ pub fn explain(e: &Error, scene: &Scene) -> String {
             ..
         } => format!(
             "{e}: set neighbours.pairs_per_particle to at least {:.1} in the scene",
+            need as f64 / scene.particles.n as f64 * 1.25
+        ),
+        Error::Capacity {
+            which: "contact list (implicit integrator)",
+            need,
+            ..
+        } => format!(
+            "{e}: set neighbours.contacts_per_particle to at least {:.1} in the scene",
             need as f64 / scene.particles.n as f64 * 1.25
         ),
         Error::Capacity {

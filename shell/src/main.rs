@@ -62,8 +62,12 @@ struct ConvergeArgs {
     /// The dt ladder, comma separated; the interval must be a whole number of each.
     #[arg(long, value_delimiter = ',', default_value = "0.005,0.01,0.02,0.04")]
     dt: Vec<f64>,
-    /// Integrators to compare, comma separated: euler, heun, rk4, bs23.
-    #[arg(long, value_delimiter = ',', default_value = "euler,heun,rk4,bs23")]
+    /// Integrators to compare, comma separated: euler, heun, rk4, bs23, implicit.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "euler,heun,rk4,bs23,implicit"
+    )]
     integrators: Vec<String>,
     /// The tolerance ladder of the adaptive integrator (bs23), comma separated.
     #[arg(long, value_delimiter = ',', default_value = "1e-5,1e-6,1e-7,1e-8")]
@@ -77,6 +81,9 @@ struct ConvergeArgs {
     /// Warm-up steps with the scene's integrator before the comparison [default: its transient].
     #[arg(long, value_name = "N")]
     warmup_steps: Option<u64>,
+    /// Timed repetitions of each trajectory run (the table shows the median wall time).
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
     /// dt of the RK4 reference [default: the smallest dt / 8].
     #[arg(long, value_name = "DT")]
     reference_dt: Option<f64>,
@@ -95,10 +102,14 @@ struct StabilityArgs {
     gdot: f64,
     #[arg(long, value_delimiter = ',', default_value = "0,0.001,1,4")]
     alphas: Vec<f64>,
-    #[arg(long, value_delimiter = ',', default_value = "0.80,0.85,0.90,0.95")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "0.80,0.83,0.86,0.89,0.92,0.95"
+    )]
     phis: Vec<f64>,
-    /// Integrators, comma separated: euler, heun, rk4.
-    #[arg(long, value_delimiter = ',', default_value = "euler,heun,rk4")]
+    /// Integrators, comma separated: euler, heun, rk4, implicit.
+    #[arg(long, value_delimiter = ',', default_value = "euler,heun,rk4,implicit")]
     integrators: Vec<String>,
     /// Steps of each trial.
     #[arg(long, default_value_t = 1500)]
@@ -344,8 +355,9 @@ fn parse_integrators(names: &[String]) -> Result<Vec<shearsim::scene::Integrator
             "heun" => Ok(Integrator::Heun),
             "rk4" => Ok(Integrator::Rk4),
             "bs23" => Ok(Integrator::Bs23),
+            "implicit" => Ok(Integrator::Implicit),
             other => Err(format!(
-                "--integrators: unknown integrator {other:?}; allowed: euler, heun, rk4, bs23"
+                "--integrators: unknown integrator {other:?}; allowed: euler, heun, rk4, bs23, implicit"
             )),
         })
         .collect()
@@ -395,6 +407,7 @@ fn run_converge(a: ConvergeArgs) -> Result<ExitCode, String> {
         warmup_steps: a.warmup_steps,
         reference_dt: a.reference_dt,
         tolerances: a.tolerances.clone(),
+        repeats: a.repeats,
         out,
     };
     let c = shearsim::converge::converge(&scene, &opts)?;

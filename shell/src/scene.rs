@@ -152,6 +152,8 @@ pub enum Integrator {
     Rk4,
     /// Adaptive Bogacki-Shampine 3(2) with error control (run.tolerance, run.dt_max).
     Bs23,
+    /// Linearly implicit Euler with the contact Hessian: first order, stable on stiff overlaps.
+    Implicit,
 }
 
 impl Integrator {
@@ -166,6 +168,7 @@ impl Integrator {
             Integrator::Heun => "heun",
             Integrator::Rk4 => "rk4",
             Integrator::Bs23 => "bs23",
+            Integrator::Implicit => "implicit",
         }
     }
 }
@@ -181,6 +184,8 @@ pub struct Neighbours {
     pub cell_size: f64,
     /// Capacity of the half neighbour list, pairs per particle (default: estimated from density).
     pub pairs_per_particle: Option<f64>,
+    /// Capacity of the implicit integrator's contact list, contacts per particle (default 4).
+    pub contacts_per_particle: Option<f64>,
 }
 
 fn default_skin() -> f64 {
@@ -193,6 +198,7 @@ impl Default for Neighbours {
             skin: default_skin(),
             cell_size: 0.0,
             pairs_per_particle: None,
+            contacts_per_particle: None,
         }
     }
 }
@@ -490,13 +496,14 @@ impl Scene {
                 "a finite value >= 0 (0: the list range)",
             ));
         }
-        if let Some(c) = nb.pairs_per_particle {
-            if !(c > 0.0 && c.is_finite()) {
-                return Err(bad(
-                    "neighbours.pairs_per_particle",
-                    c,
-                    "a finite value > 0",
-                ));
+        for (name, value) in [
+            ("neighbours.pairs_per_particle", nb.pairs_per_particle),
+            ("neighbours.contacts_per_particle", nb.contacts_per_particle),
+        ] {
+            if let Some(c) = value {
+                if !(c > 0.0 && c.is_finite()) {
+                    return Err(bad(name, c, "a finite value > 0"));
+                }
             }
         }
         let o = &self.output;

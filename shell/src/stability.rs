@@ -69,6 +69,8 @@ pub fn stability_factor(i: Integrator) -> f64 {
         Integrator::Rk4 => 2.785,
         // Bogacki-Shampine 3(2), third-order solution: |1 + z + z^2/2 + z^3/6| <= 1 to z = -2.51.
         Integrator::Bs23 => 2.513,
+        // Implicit Euler is A-stable: no linear limit.
+        Integrator::Implicit => f64::INFINITY,
     }
 }
 
@@ -180,7 +182,13 @@ pub fn stability_map(o: &MapOptions) -> Result<(Vec<MapRow>, Vec<PathBuf>), Stri
                 let trial = |dt: f64| -> Result<bool, String> {
                     stable(&scene(o, alpha, phi, integrator, dt)?, &start, o.steps)
                 };
-                let (mut lo, mut hi) = (1e-3, 4.0);
+                // Implicit Euler has no linear limit: what stops it is the guard's skin.
+                let top = if integrator == Integrator::Implicit {
+                    400.0
+                } else {
+                    4.0
+                };
+                let (mut lo, mut hi) = (1e-3, top);
                 if !trial(lo)? {
                     hi = lo;
                     lo = 0.0;
@@ -220,6 +228,11 @@ pub fn stability_map(o: &MapOptions) -> Result<(Vec<MapRow>, Vec<PathBuf>), Stri
     for r in &rows {
         let name = r.integrator.name();
         let ratio = r.dt_stable / r.dt_linear;
+        let ratio_text = if r.dt_linear.is_finite() {
+            format!("{ratio:.2}")
+        } else {
+            "(no linear limit)".to_string()
+        };
         let _ = writeln!(
             csv,
             "{name},{},{},{:e},{:e},{:e},{:e},{:.4}",
@@ -227,8 +240,8 @@ pub fn stability_map(o: &MapOptions) -> Result<(Vec<MapRow>, Vec<PathBuf>), Stri
         );
         let _ = writeln!(
             md,
-            "| {name} | {} | {} | {:.3} | {:.4} | {:.4} | {:.2} |",
-            r.alpha, r.phi, r.lambda_max, r.dt_linear, r.dt_stable, ratio
+            "| {name} | {} | {} | {:.3} | {:.4} | {:.4} | {ratio_text} |",
+            r.alpha, r.phi, r.lambda_max, r.dt_linear, r.dt_stable
         );
     }
     let write = |name: &str, text: &str| -> Result<PathBuf, String> {
