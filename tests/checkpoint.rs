@@ -366,6 +366,7 @@ fn an_interrupt_at_an_event_step_resumes_with_the_right_numbering() {
                 scene.gdot(),
                 scene.transient_steps(),
             ),
+            distributions: None,
             sink: Some(&mut trace as &mut dyn Sink),
             checkpoint_file: Some(out.join("checkpoint.ckpt")),
             interrupt: Some(&stop),

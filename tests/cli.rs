@@ -207,6 +207,11 @@ fn a_run_writes_a_complete_trace_and_summary() {
         "steps 0, 44, ..., 440"
     );
     for &(topic, _, _) in shearsim::trace::CHANNELS {
+        if topic == "/distributions" {
+            // The scene asks for no distribution.
+            assert_eq!(counts.get(topic), None);
+            continue;
+        }
         let want = if topic == "/state/hash" { 4 } else { 5 };
         assert_eq!(
             counts.get(topic).copied(),

@@ -27,7 +27,8 @@ struct Pairs {
 
 impl PairObserver for Pairs {
     const ACTIVE: bool = true;
-    fn contact(&mut self, i: usize, j: usize, _dr: glam::DVec2, c: &Contact) {
+    fn contact(&mut self, pair: &shearsim_core::observe::Pair, c: &Contact) {
+        let (i, j) = (pair.i, pair.j);
         self.energy += c.energy();
         self.pairs.push((i, j));
     }

@@ -168,7 +168,8 @@ fn export_agrees_with_the_python_mcap_reader() {
     let trace = recorded(&dir, 8);
     let csv = dir.join("csv");
     let files = export_csv(&trace, &csv).unwrap();
-    assert_eq!(files.len(), shearsim::trace::CHANNELS.len());
+    // Every channel but /distributions (the scene asks for none) has messages.
+    assert_eq!(files.len(), shearsim::trace::CHANNELS.len() - 1);
     let venv = workspace().join("target").join("pyvenv");
     let python = venv.join("bin").join("python");
     if !python.exists() {

@@ -19,7 +19,7 @@
 use crate::contact::Contact;
 use crate::dynamics::HostFlow;
 use crate::error::Error;
-use crate::observe::PairObserver;
+use crate::observe::{Pair, PairObserver};
 use glam::DVec2;
 
 /// Words per recorded contact: sqrt(U'') (n_x, n_y, a_i, a_j) and the affine gap change term.
@@ -49,7 +49,8 @@ impl PairObserver for Recorder<'_> {
     const ACTIVE: bool = true;
 
     #[inline]
-    fn contact(&mut self, i: usize, j: usize, dr: DVec2, c: &Contact) {
+    fn contact(&mut self, pair: &Pair, c: &Contact) {
+        let (i, j, dr) = (pair.i, pair.j, pair.dr);
         // Zero force: crossed spines or coincident centres, where the energy is flat (H = 0).
         let f = (crate::K_E / c.d) * (1.0 - c.r / c.d);
         if c.force == DVec2::ZERO || f <= 0.0 {
@@ -82,12 +83,12 @@ pub struct Both<'o, A, B>(pub &'o mut A, pub &'o mut B);
 impl<A: PairObserver, B: PairObserver> PairObserver for Both<'_, A, B> {
     const ACTIVE: bool = A::ACTIVE || B::ACTIVE;
     #[inline(always)]
-    fn contact(&mut self, i: usize, j: usize, dr: DVec2, c: &Contact) {
+    fn contact(&mut self, pair: &Pair, c: &Contact) {
         if A::ACTIVE {
-            self.0.contact(i, j, dr, c);
+            self.0.contact(pair, c);
         }
         if B::ACTIVE {
-            self.1.contact(i, j, dr, c);
+            self.1.contact(pair, c);
         }
     }
 }

@@ -15,6 +15,7 @@ compile_error!("shearsim-core hashes and checkpoints native little-endian bytes;
 
 pub mod averages;
 pub mod contact;
+pub mod distributions;
 pub mod dynamics;
 pub mod error;
 pub mod hash;

@@ -10,12 +10,24 @@ use crate::contact::Contact;
 pub use crate::contact::CROSSING_FRACTION;
 use crate::state::Columns;
 
+/// Who the two particles of a contact are and where: i < j, `dr` the minimum-image vector from
+/// i to j, their orientations and diameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pair {
+    pub i: usize,
+    pub j: usize,
+    pub dr: DVec2,
+    pub ui: DVec2,
+    pub uj: DVec2,
+    pub di: f64,
+    pub dj: f64,
+}
+
 /// Receives every overlapping pair (i < j) of a force evaluation.
 pub trait PairObserver {
     /// False lets the pair loop skip the call (and everything only it needs).
     const ACTIVE: bool;
-    /// `dr` is the minimum-image vector from i to j.
-    fn contact(&mut self, i: usize, j: usize, dr: DVec2, c: &Contact);
+    fn contact(&mut self, pair: &Pair, c: &Contact);
 }
 
 /// Observes nothing.
@@ -24,7 +36,7 @@ pub struct NoObserver;
 impl PairObserver for NoObserver {
     const ACTIVE: bool = false;
     #[inline(always)]
-    fn contact(&mut self, _: usize, _: usize, _: DVec2, _: &Contact) {}
+    fn contact(&mut self, _: &Pair, _: &Contact) {}
 }
 
 /// Energy, virial, contact count and overlaps of one configuration.
@@ -43,7 +55,8 @@ impl PairObserver for ContactStats {
     const ACTIVE: bool = true;
 
     #[inline]
-    fn contact(&mut self, _i: usize, _j: usize, dr: DVec2, c: &Contact) {
+    fn contact(&mut self, pair: &Pair, c: &Contact) {
+        let dr = pair.dr;
         self.energy += c.energy();
         // r_i - r_j = -dr.
         self.virial[0] -= dr.x * c.force.x;

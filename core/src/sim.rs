@@ -16,7 +16,9 @@ use crate::implicit::{self, Both, Recorder, System, Vec3};
 use crate::init;
 use crate::lees_edwards::{advance_offset, LeesEdwards};
 use crate::neighbours::{ListSettings, NeighbourList};
-use crate::observe::{ContactStats, Nematic, NoObserver, PairObserver, Sample, CROSSING_FRACTION};
+use crate::observe::{
+    ContactStats, Nematic, NoObserver, Pair, PairObserver, Sample, CROSSING_FRACTION,
+};
 use crate::rotation::rotate;
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
@@ -213,6 +215,30 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     /// Largest displacement relative to the host flow allowed in one step (the skin).
     max_step_displacement: f64,
     _scheme: PhantomData<S>,
+}
+
+/// What a step records of its first stage (the configuration it starts from) for a sample.
+#[derive(Default)]
+struct FirstStage<'o> {
+    /// Sum of the angular velocities.
+    wsum: f64,
+    /// Every angular velocity, when asked.
+    omega: Option<&'o mut [f64]>,
+}
+
+impl FirstStage<'_> {
+    fn record(&mut self, w: &[f64]) {
+        let mut s = 0.0;
+        for &x in w {
+            s += x;
+        }
+        self.wsum = s;
+        if let Some(out) = self.omega.as_deref_mut() {
+            if out.len() == w.len() {
+                out.copy_from_slice(w);
+            }
+        }
+    }
 }
 
 /// Re-draw rounds stop when the best count of crossings has not improved for this many.
@@ -740,7 +766,16 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                         tau[j] += c.torque_j;
                     }
                     if O::ACTIVE {
-                        obs.contact(i, j, dr, &c);
+                        let pair = Pair {
+                            i,
+                            j,
+                            dr,
+                            ui,
+                            uj: DVec2::new(ux[j], uy[j]),
+                            di,
+                            dj: dia[j],
+                        };
+                        obs.contact(&pair, &c);
                     }
                 }
             }
@@ -849,17 +884,26 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// Advances one step, showing every overlapping pair of its first stage (the configuration it
     /// starts from) to `obs`.
     pub fn step_with<O: PairObserver>(&mut self, obs: &mut O) -> Result<(), Error> {
-        let mut unused = 0.0;
-        self.advance_with(obs, &mut unused)
+        self.advance_with(obs, &mut FirstStage::default())
     }
 
     /// Advances one step and returns the sample of the configuration it started from.
     pub fn step_observed(&mut self) -> Result<Sample, Error> {
+        self.step_observed_with(&mut NoObserver, None)
+    }
+
+    /// [`Sim::step_observed`], also showing the pairs of the sampled configuration to `extra`
+    /// and, with `omega`, copying every particle's angular velocity there (in that configuration).
+    pub fn step_observed_with<O: PairObserver>(
+        &mut self,
+        extra: &mut O,
+        omega: Option<&mut [f64]>,
+    ) -> Result<Sample, Error> {
         let mut stats = ContactStats::default();
         let (nematic, angle_sum, head) = self.pre_sample();
-        let mut wsum = 0.0;
-        self.advance_with(&mut stats, &mut wsum)?;
-        Ok(self.make_sample(head, nematic, angle_sum, wsum, stats))
+        let mut first = FirstStage { wsum: 0.0, omega };
+        self.advance_with(&mut Both(&mut stats, extra), &mut first)?;
+        Ok(self.make_sample(head, nematic, angle_sum, first.wsum, stats))
     }
 
     /// The sample of the current configuration, without advancing (one extra force evaluation).
@@ -1013,7 +1057,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// when its largest error component (positions in D_s, angles in radians) is within the
     /// tolerance; a stage that trips the stability guard is a rejection. The next step is
     /// h * clamp(0.9 (1/e)^(1/3), 0.2, 5), at most dt_max.
-    fn bs23_step<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
+    fn bs23_step<O: PairObserver>(
+        &mut self,
+        obs: &mut O,
+        first: &mut FirstStage<'_>,
+    ) -> Result<(), Error> {
         let (strain0, offset0) = (self.header.strain, self.header.le_offset);
         let bx0 = self.box_at(offset0);
         // k1 does not depend on the step: the displacement guard (dt times speed) applies to the
@@ -1021,11 +1069,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.dt = 0.0;
         self.evaluate(&bx0, strain0, obs)?;
         if O::ACTIVE {
-            let mut s = 0.0;
-            for &w in self.w.iter() {
-                s += w;
-            }
-            *wsum = s;
+            first.record(self.w);
         }
         self.save_start();
         let mut h = self.header.dt;
@@ -1167,7 +1211,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// linearisation at q0, the explicit Euler displacement as the first guess, a conjugate-
     /// gradient solve, then the update. The guard checks the solved displacement (less the affine
     /// flow) against the skin; the state is untouched when the step fails.
-    fn implicit_step<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
+    fn implicit_step<O: PairObserver>(
+        &mut self,
+        obs: &mut O,
+        first: &mut FirstStage<'_>,
+    ) -> Result<(), Error> {
         let dt = self.dt;
         let dstrain = self.flow.shear_rate() * dt;
         let (strain0, offset0) = (self.header.strain, self.header.le_offset);
@@ -1198,11 +1246,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             });
         }
         if O::ACTIVE {
-            let mut s = 0.0;
-            for &w in self.w.iter() {
-                s += w;
-            }
-            *wsum = s;
+            first.record(self.w);
         }
         let n = self.n();
         let [yx, yy, yt, rx, ry, rt, px, py, pt, ax, ay, at, dx, dy, dtt, ..] = &mut self.saved;
@@ -1278,13 +1322,17 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     }
 
     /// One step of the scheme; the first stage is observed by `obs`, and with an active observer
-    /// the sum of the first-stage angular velocities is left in `wsum`.
-    fn advance_with<O: PairObserver>(&mut self, obs: &mut O, wsum: &mut f64) -> Result<(), Error> {
+    /// the first-stage angular velocities are recorded in `first`.
+    fn advance_with<O: PairObserver>(
+        &mut self,
+        obs: &mut O,
+        first: &mut FirstStage<'_>,
+    ) -> Result<(), Error> {
         if S::ADAPTIVE {
-            return self.bs23_step(obs, wsum);
+            return self.bs23_step(obs, first);
         }
         if S::IMPLICIT {
-            return self.implicit_step(obs, wsum);
+            return self.implicit_step(obs, first);
         }
         let dt = self.dt;
         let dstrain = self.flow.shear_rate() * dt;
@@ -1295,11 +1343,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let bx1 = self.box_at(offset1);
         self.evaluate(&bx0, strain0, obs)?;
         if O::ACTIVE {
-            let mut s = 0.0;
-            for &w in self.w.iter() {
-                s += w;
-            }
-            *wsum = s;
+            first.record(self.w);
         }
         let n = self.n();
         if S::STAGES == 1 {

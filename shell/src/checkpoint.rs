@@ -15,8 +15,9 @@
 //! | 72 | scene TOML (S bytes), state header (H), state arena (A), driver words (D) |
 //! | end - 8 | FNV-1a 64 of every byte before it |
 //!
-//! The driver words are the run averages' accumulators ([`RunAverages::save`]) and the trace's
-//! next message sequence number. A file that is truncated, altered anywhere, of another format
+//! The driver words are the run averages' accumulators ([`RunAverages::save`]), the trace's
+//! next message sequence number, then the accumulators of the distributions the scene asks for
+//! (none when it asks for none). A file that is truncated, altered anywhere, of another format
 //! version or whose parts do not fit together is refused whole, with the reason.
 
 use std::path::Path;
@@ -38,6 +39,8 @@ pub struct DriverState {
     pub averages: RunAverages,
     /// Sequence number of the next trace message.
     pub sequence: u32,
+    /// The distributions' accumulators ([`crate::distributions::Distributions::save`]).
+    pub observers: Vec<u64>,
 }
 
 impl DriverState {
@@ -47,16 +50,21 @@ impl DriverState {
         let mut w = vec![0u64; Self::WORDS];
         self.averages.save(&mut w[..RunAverages::WORDS]);
         w[RunAverages::WORDS] = self.sequence as u64;
+        w.extend_from_slice(&self.observers);
         w
     }
 
     fn from_words(w: &[u64]) -> Option<DriverState> {
-        if w.len() != Self::WORDS {
+        if w.len() < Self::WORDS {
             return None;
         }
         let averages = RunAverages::load(&w[..RunAverages::WORDS])?;
         let sequence = u32::try_from(w[RunAverages::WORDS]).ok()?;
-        Some(DriverState { averages, sequence })
+        Some(DriverState {
+            averages,
+            sequence,
+            observers: w[Self::WORDS..].to_vec(),
+        })
     }
 }
 

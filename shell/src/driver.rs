@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 use shearsim_core::averages::RunAverages;
 
 use crate::checkpoint::{Checkpoint, DriverState};
+use crate::distributions::Distributions;
 use crate::engine::{explain, Engine};
 use crate::scene::Scene;
 use crate::trace::{checkpoint_message, hash_message, sample_messages, Sink};
@@ -36,6 +37,8 @@ pub struct Drive<'a> {
     pub scene_toml: &'a str,
     pub until: u64,
     pub averages: RunAverages,
+    /// The distributions the scene asks for (None: none).
+    pub distributions: Option<Distributions>,
     pub sink: Option<&'a mut dyn Sink>,
     /// Where checkpoint files go (None: no checkpoint files).
     pub checkpoint_file: Option<PathBuf>,
@@ -63,6 +66,7 @@ pub fn checkpoint_of(
     e: &dyn Engine,
     scene_toml: &str,
     averages: &RunAverages,
+    distributions: Option<&Distributions>,
     sequence: u32,
 ) -> Checkpoint {
     let cols = e.columns();
@@ -77,6 +81,7 @@ pub fn checkpoint_of(
         driver: DriverState {
             averages: averages.clone(),
             sequence,
+            observers: distributions.map_or(Vec::new(), |d| d.save()),
         },
     }
 }
@@ -109,7 +114,14 @@ impl Drive<'_> {
         let bytes = match bytes {
             Some(b) => b,
             None => {
-                owned = checkpoint_of(e, self.scene_toml, &self.averages, sequence).to_bytes();
+                owned = checkpoint_of(
+                    e,
+                    self.scene_toml,
+                    &self.averages,
+                    self.distributions.as_ref(),
+                    sequence,
+                )
+                .to_bytes();
                 &owned
             }
         };
@@ -135,8 +147,14 @@ impl Drive<'_> {
             let file_due = self.checkpoint_file.is_some() && k % ck_every == 0;
             let embed_due = self.sink.is_some() && embed_every > 0 && k % embed_every == 0;
             if file_due || embed_due {
-                let bytes =
-                    checkpoint_of(e, self.scene_toml, &self.averages, self.sequence()).to_bytes();
+                let bytes = checkpoint_of(
+                    e,
+                    self.scene_toml,
+                    &self.averages,
+                    self.distributions.as_ref(),
+                    self.sequence(),
+                )
+                .to_bytes();
                 if file_due {
                     if let Err(m) = self.write_checkpoint(e, Some(&bytes), top_sequence) {
                         break Stop::Failed(m);
@@ -165,7 +183,11 @@ impl Drive<'_> {
                 };
             }
             let stepped = if k % every == 0 {
-                e.step_observed().map(|s| {
+                match self.distributions.as_mut() {
+                    Some(d) => d.sample(e),
+                    None => e.step_observed(),
+                }
+                .map(|s| {
                     let rotation = self.averages.push(&s);
                     sample_messages(&s, rotation)
                 })

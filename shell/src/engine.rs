@@ -2,8 +2,9 @@
 //! contact kernel and integrator (monomorphised), and an object-safe handle for the drivers.
 
 use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
+use shearsim_core::distributions::ContactAngles;
 use shearsim_core::init;
-use shearsim_core::observe::Sample;
+use shearsim_core::observe::{NoObserver, Sample};
 use shearsim_core::sim::{
     Bs23, Euler, Heun, Implicit, Layout, Params, Placement, Rk4, Scheme, Sim,
 };
@@ -18,6 +19,13 @@ pub trait Engine {
     /// `k` steps in the specialised loop.
     fn steps(&mut self, k: u64) -> Result<(), Error>;
     fn step_observed(&mut self) -> Result<Sample, Error>;
+    /// [`Engine::step_observed`], with the sampled configuration's contacts also shown to
+    /// `angles` and, with `omega`, every particle's angular velocity copied there.
+    fn step_observed_with(
+        &mut self,
+        angles: Option<&mut ContactAngles<Vec<u64>>>,
+        omega: Option<&mut [f64]>,
+    ) -> Result<Sample, Error>;
     fn observe(&mut self) -> Result<Sample, Error>;
     fn header(&self) -> &Header;
     fn columns(&self) -> Columns<'_>;
@@ -48,6 +56,16 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     }
     fn step_observed(&mut self) -> Result<Sample, Error> {
         Sim::step_observed(self)
+    }
+    fn step_observed_with(
+        &mut self,
+        angles: Option<&mut ContactAngles<Vec<u64>>>,
+        omega: Option<&mut [f64]>,
+    ) -> Result<Sample, Error> {
+        match angles {
+            Some(a) => Sim::step_observed_with(self, a, omega),
+            None => Sim::step_observed_with(self, &mut NoObserver, omega),
+        }
     }
     fn observe(&mut self) -> Result<Sample, Error> {
         Sim::observe(self)

@@ -122,8 +122,19 @@ pub fn export_csv(path: &Path, dir: &Path) -> Result<Vec<PathBuf>, String> {
     let t = RecordedTrace::read(path)?;
     std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let mut tables: BTreeMap<&str, (Vec<String>, String)> = BTreeMap::new();
+    let mut files = Vec::new();
     for m in &t.messages {
         if m.topic == CHECKPOINT_TOPIC {
+            continue;
+        }
+        if m.topic == "/distributions" {
+            // Nested tables, not a time series: exported as the JSON they are.
+            let p = dir.join("distributions.json");
+            let v = m.json().unwrap_or_default();
+            let text = serde_json::to_string_pretty(&v).expect("JSON serialises");
+            crate::run::write_atomic(&p, text.as_bytes())
+                .map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+            files.push(p);
             continue;
         }
         let Some(serde_json::Value::Object(obj)) = m.json() else {
@@ -150,7 +161,6 @@ pub fn export_csv(path: &Path, dir: &Path) -> Result<Vec<PathBuf>, String> {
         table.1.push_str(&row.join(","));
         table.1.push('\n');
     }
-    let mut files = Vec::new();
     for (topic, (_, text)) in tables {
         let name = topic.trim_start_matches('/').replace('/', "_") + ".csv";
         let p = dir.join(name);

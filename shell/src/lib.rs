@@ -4,6 +4,7 @@
 
 pub mod checkpoint;
 pub mod converge;
+pub mod distributions;
 pub mod driver;
 pub mod engine;
 pub mod golden;
@@ -13,5 +14,6 @@ pub mod run;
 pub mod scene;
 pub mod stability;
 pub mod svg;
+pub mod sweep;
 pub mod trace;
 pub mod tracefile;

@@ -49,6 +49,9 @@ enum Command {
     /// The largest stable dt of each explicit integrator against phi and alpha, measured, beside
     /// the linear estimate from the largest eigenvalue of the contact stiffness.
     StabilityMap(StabilityArgs),
+    /// Run every combination of a sweep file's values (in parallel, restartable: finished points
+    /// are skipped, interrupted ones resumed), then write table.csv and the standard plots.
+    Sweep(SweepArgs),
     /// Golden state hashes of the fixture scenes: check them on this machine and build, or
     /// record them anew after an intended change of results.
     #[command(subcommand)]
@@ -90,6 +93,21 @@ struct ConvergeArgs {
     /// Output directory [default: runs/<scene name>-converge].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct SweepArgs {
+    /// The sweep file (TOML; see fixtures/sweeps/).
+    sweep: PathBuf,
+    /// Runs at a time [default: the number of cores].
+    #[arg(long, value_name = "J")]
+    jobs: Option<usize>,
+    /// Output directory [default: runs/sweeps/<sweep file name>].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Only collect the table and plots from the points already complete.
+    #[arg(long)]
+    collect_only: bool,
 }
 
 #[derive(clap::Args)]
@@ -363,6 +381,52 @@ fn parse_integrators(names: &[String]) -> Result<Vec<shearsim::scene::Integrator
         .collect()
 }
 
+fn run_sweep(a: SweepArgs) -> Result<ExitCode, String> {
+    use shearsim::sweep::{run_points, write_results, Outcome, Sweep};
+    let sweep = Sweep::load(&a.sweep)?;
+    let out = a.out.unwrap_or_else(|| {
+        let stem = a.sweep.file_stem().map_or("sweep".into(), |s| s.to_owned());
+        PathBuf::from("runs/sweeps").join(stem)
+    });
+    std::fs::create_dir_all(&out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let total = sweep.points.len();
+    println!("{total} points into {}", out.display());
+    let mut failed = 0;
+    if !a.collect_only {
+        let jobs = a
+            .jobs
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        if jobs == 0 {
+            return Err("--jobs 0: allowed at least 1".into());
+        }
+        let bin = std::env::current_exe().map_err(|e| format!("cannot find own binary: {e}"))?;
+        let outcomes = run_points(&sweep, &out, &bin, jobs, |p, o| {
+            let what = match o {
+                Outcome::AlreadyComplete => "already complete".to_string(),
+                Outcome::Ran => "done".to_string(),
+                Outcome::Resumed => "done (resumed from its checkpoint)".to_string(),
+                Outcome::Failed(m) => format!("FAILED: {m}"),
+            };
+            println!("{}: {what}", p.name);
+        })?;
+        failed = outcomes
+            .iter()
+            .filter(|o| matches!(o, Outcome::Failed(_)))
+            .count();
+    }
+    let (files, rows) = write_results(&sweep, &out)?;
+    println!("{rows} of {total} points complete");
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    Ok(if failed > 0 {
+        eprintln!("{failed} points failed: see their log.txt");
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
 fn run_stability(a: StabilityArgs) -> Result<ExitCode, String> {
     let opts = shearsim::stability::MapOptions {
         integrators: parse_integrators(&a.integrators)?,
@@ -428,6 +492,7 @@ fn run_tool(c: Command) -> Result<ExitCode, String> {
         Command::Replay(a) => run_replay(a),
         Command::Converge(a) => run_converge(a),
         Command::StabilityMap(a) => run_stability(a),
+        Command::Sweep(a) => run_sweep(a),
         Command::Inspect { trace } => {
             print!("{}", shearsim::inspect::inspect(&trace)?);
             Ok(ExitCode::SUCCESS)

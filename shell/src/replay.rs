@@ -5,6 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use crate::checkpoint::Checkpoint;
+use crate::distributions::Distributions;
 use crate::driver::{checkpoint_of, Drive, Stop};
 use crate::engine::{explain, with_engine, Buffers, Start};
 use crate::trace::{Message, Sink, CHECKPOINT_TOPIC};
@@ -180,6 +181,7 @@ pub fn replay(
         ));
     }
     let mut bufs = Buffers::holding(&scene, ck.header, &ck.arena)?;
+    let distributions = Distributions::resumed(&scene, &ck.header, &ck.driver.observers)?;
     let mut cmp = Comparator {
         recorded: t.messages.iter().map(|m| (m.sequence, m)).collect(),
         next: ck.driver.sequence,
@@ -194,6 +196,7 @@ pub fn replay(
             scene_toml: &ck.scene_toml,
             until: end,
             averages: ck.driver.averages.clone(),
+            distributions,
             sink: Some(&mut cmp),
             checkpoint_file: None,
             interrupt: None,
@@ -202,12 +205,14 @@ pub fn replay(
         };
         let driven = drive.run(e);
         let averages = drive.averages;
+        let distributions = drive.distributions;
         let mut dump_result = Ok(());
         if let (Some(d), Stop::Completed) = (dump, &driven.stop) {
             // The dump continues the recorded numbering, so a run resumed from it traces on
             // exactly as the recorded run did.
             let sequence = driven.sequence_at_stop;
-            dump_result = write_dump(e, &ck.scene_toml, &averages, sequence, d, dump_dir)
+            let dist = distributions.as_ref();
+            dump_result = write_dump(e, &ck.scene_toml, &averages, dist, sequence, d, dump_dir)
                 .map(|files| dumped = files);
         }
         (driven.stop, dump_result)
@@ -234,12 +239,13 @@ fn write_dump(
     e: &mut dyn crate::engine::Engine,
     scene_toml: &str,
     averages: &shearsim_core::averages::RunAverages,
+    distributions: Option<&Distributions>,
     sequence: u32,
     step: u64,
     dir: &Path,
 ) -> Result<Vec<PathBuf>, String> {
     std::fs::create_dir_all(dir).map_err(|x| format!("cannot create {}: {x}", dir.display()))?;
-    let ck = checkpoint_of(e, scene_toml, averages, sequence);
+    let ck = checkpoint_of(e, scene_toml, averages, distributions, sequence);
     let ck_path = dir.join(format!("dump-{step}.ckpt"));
     ck.write(&ck_path)
         .map_err(|x| format!("cannot write {}: {x}", ck_path.display()))?;

@@ -12,10 +12,11 @@ use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, OnceLock};
 
 use crate::checkpoint::Checkpoint;
+use crate::distributions::Distributions;
 use crate::driver::{Drive, Stop};
 use crate::engine::{explain, with_engine, Buffers, Engine, Start};
 use crate::scene::Scene;
-use crate::trace::{Sink, TraceWriter};
+use crate::trace::{distributions_message, Sink, TraceWriter};
 
 /// How a run writes its results.
 #[derive(Clone, Debug)]
@@ -56,6 +57,9 @@ pub struct RunReport {
     pub averages: BTreeMap<String, (f64, f64)>,
     pub trace: Option<PathBuf>,
     pub checkpoint: Option<PathBuf>,
+    /// The distributions the scene asked for, normalised, with error bars.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distributions: Option<serde_json::Value>,
 }
 
 /// A run that could not start or could not finish.
@@ -196,7 +200,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 
 /// SIGINT and SIGTERM set this flag: the run stops at the next step boundary with a checkpoint.
 /// A second SIGINT while it is set ends the process at once.
-fn interrupt_flag() -> Arc<AtomicBool> {
+pub fn interrupt_flag() -> Arc<AtomicBool> {
     static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
     FLAG.get_or_init(|| {
         let flag = Arc::new(AtomicBool::new(false));
@@ -221,11 +225,13 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
     let bufs = Buffers::for_scene(&scene)
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
     let averages = RunAverages::new(scene.gdot(), scene.transient_steps());
+    let distributions = Distributions::for_scene(&scene, &bufs.header)
+        .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
     execute(
         &scene,
         bufs,
         Start::Fresh,
-        averages,
+        (averages, distributions),
         0,
         &opts.out.join("trace.mcap"),
         opts,
@@ -274,12 +280,14 @@ pub fn resume(
     check_space(&opts.out, &scene, step, opts.trace)?;
     let bufs = Buffers::holding(&scene, ck.header, &ck.arena)
         .map_err(|e| RunError(format!("checkpoint: {e}")))?;
+    let distributions = Distributions::resumed(&scene, &ck.header, &ck.driver.observers)
+        .map_err(|e| RunError(format!("checkpoint: {e}")))?;
     let trace = opts.out.join(trace_name);
     execute(
         &scene,
         bufs,
         Start::AsIs,
-        ck.driver.averages,
+        (ck.driver.averages, distributions),
         ck.driver.sequence,
         &trace,
         opts,
@@ -290,7 +298,7 @@ fn execute(
     scene: &Scene,
     mut bufs: Buffers,
     start: Start,
-    averages: RunAverages,
+    (averages, distributions): (RunAverages, Option<Distributions>),
     sequence: u32,
     trace_path: &Path,
     opts: &RunOptions,
@@ -322,6 +330,7 @@ fn execute(
         scene_toml: &scene_toml,
         until: total,
         averages,
+        distributions,
         sink: trace.as_mut().map(|t| t as &mut dyn Sink),
         checkpoint_file: Some(checkpoint_file.clone()),
         interrupt: Some(&flag),
@@ -341,6 +350,7 @@ fn execute(
     })
     .map_err(|e| RunError(format!("scene: {}", explain(&e, scene))));
     let averages = drive.averages;
+    let distributions = drive.distributions;
     if let Some(pb) = &bar {
         pb.finish_and_clear();
     }
@@ -369,6 +379,14 @@ fn execute(
         .map(|(k, (m, e))| (k.clone(), format!("{m:e} +- {e:e}")))
         .collect();
     meta.insert("samples".into(), summary.samples.to_string());
+    let distributions_json = distributions.as_ref().map(|d| d.to_json());
+    if let Some(d) = &distributions {
+        d.write_files(&opts.out).map_err(RunError)?;
+        if let (Some(t), Some(v)) = (trace.as_mut(), &distributions_json) {
+            let m = distributions_message(bufs.header.time, v);
+            t.put(m).map_err(RunError)?;
+        }
+    }
     let trace_path = match trace {
         Some(t) => Some(t.finish(&status, meta).map_err(|e| RunError(e.0))?),
         None => None,
@@ -403,6 +421,7 @@ fn execute(
         averages: est,
         trace: trace_path,
         checkpoint: Some(checkpoint_file),
+        distributions: distributions_json,
     };
     let json = serde_json::to_string_pretty(&report).expect("report serialises");
     let summary_path = opts.out.join("summary.json");

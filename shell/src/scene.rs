@@ -24,6 +24,47 @@ pub struct Scene {
     pub output: Output,
     #[serde(default)]
     pub checkpoint: CheckpointCadence,
+    /// Distributions accumulated over the run (each only when asked for).
+    #[serde(default, skip_serializing_if = "Observe::is_off")]
+    pub observe: Observe,
+}
+
+/// The distributions of MODEL.md section 5 a scene asks for (all off by default).
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Observe {
+    /// Bins of the contact-location density P(vartheta) over 0..pi (absent: off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub contact_angles: Option<usize>,
+    /// The transverse density correlation C(y), with MODEL.md's layer width.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub correlation: bool,
+    /// Samples between the configurations C(y) uses (default 10: it costs O(M^2) per use).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub correlation_every: Option<u64>,
+    /// Bins of the distribution of omega / gdot over `angular_velocity_range` (absent: off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub angular_velocity: Option<usize>,
+    /// The range of omega / gdot (default [-3, 2]; values outside are counted apart).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub angular_velocity_range: Option<[f64; 2]>,
+    /// The distribution of the strain a particle takes to rotate by pi (log10 bins).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub flips: bool,
+}
+
+impl Observe {
+    pub fn is_off(&self) -> bool {
+        *self == Observe::default()
+    }
+
+    pub fn correlation_every(&self) -> u64 {
+        self.correlation_every.unwrap_or(10)
+    }
+
+    pub fn angular_velocity_range(&self) -> [f64; 2] {
+        self.angular_velocity_range.unwrap_or([-3.0, 2.0])
+    }
 }
 
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
@@ -505,6 +546,35 @@ impl Scene {
                     return Err(bad(name, c, "a finite value > 0"));
                 }
             }
+        }
+        let ob = &self.observe;
+        for (name, bins) in [
+            ("observe.contact_angles", ob.contact_angles),
+            ("observe.angular_velocity", ob.angular_velocity),
+        ] {
+            if let Some(b) = bins {
+                if !(2..=100_000).contains(&b) {
+                    return Err(bad(name, b as f64, "a number of bins from 2 to 100000"));
+                }
+            }
+        }
+        if ob.correlation_every == Some(0) {
+            return Err(bad(
+                "observe.correlation_every",
+                0.0,
+                "a whole number of samples >= 1",
+            ));
+        }
+        let [lo, hi] = ob.angular_velocity_range();
+        if !(lo < hi && lo.is_finite() && hi.is_finite()) {
+            return Err(SceneError(format!(
+                "scene field observe.angular_velocity_range = [{lo}, {hi}] is not allowed: give [lo, hi] with lo < hi, finite"
+            )));
+        }
+        if (ob.angular_velocity.is_some() || ob.flips) && self.gdot() == 0.0 {
+            return Err(SceneError(
+                "scene fields observe.angular_velocity and observe.flips need a shear rate (omega is given in units of gdot, flips in strain)".into(),
+            ));
         }
         let o = &self.output;
         match (o.every, o.every_strain) {

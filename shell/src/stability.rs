@@ -40,6 +40,9 @@ pub struct MapRow {
     pub alpha: f64,
     pub phi: f64,
     pub lambda_max: f64,
+    /// Pairs with crossed spines in the prepared state (flat energy, MODEL.md hazard 1): there
+    /// the force is discontinuous and lambda_max is no stiffness.
+    pub crossings: u64,
     pub dt_linear: f64,
     /// Largest dt found stable and smallest found unstable (the bracket of the bisection).
     pub dt_stable: f64,
@@ -136,6 +139,7 @@ pub fn lambda_max(e: &mut dyn Engine, alpha: f64) -> Result<f64, Error> {
 struct Prepared {
     header: Header,
     arena: Vec<f64>,
+    crossings: u64,
 }
 
 fn stable(s: &Scene, start: &Prepared, steps: u64) -> Result<bool, String> {
@@ -149,7 +153,12 @@ fn stable(s: &Scene, start: &Prepared, steps: u64) -> Result<bool, String> {
             Err(other) => return Err(explain(&other, s)),
         }
         let end = e.observe().map_err(|x| explain(&x, s))?;
-        Ok(end.stats.max_overlap < 0.9 && end.stats.energy.is_finite())
+        // No new crossed spines, and (where none are crossed, so the largest overlap means
+        // something) no overlap beyond 0.9.
+        let st = end.stats;
+        Ok(st.energy.is_finite()
+            && st.crossings <= start.crossings
+            && (st.crossings > 0 || st.max_overlap < 0.9))
     })
     .map_err(|e| explain(&e, s))?
 }
@@ -164,19 +173,22 @@ pub fn stability_map(o: &MapOptions) -> Result<(Vec<MapRow>, Vec<PathBuf>), Stri
             // Prepare: place, then shear with small Euler steps into a steady contact network.
             let prep_scene = scene(o, alpha, phi, Integrator::Euler, 0.005)?;
             let mut bufs = Buffers::for_scene(&prep_scene).map_err(|e| explain(&e, &prep_scene))?;
-            let lambda = with_engine(
+            let (lambda, crossings) = with_engine(
                 &prep_scene,
                 &mut bufs,
                 Start::Fresh,
-                |e| -> Result<f64, String> {
-                    e.steps(4000).map_err(|x| explain(&x, &prep_scene))?;
-                    lambda_max(e, alpha).map_err(|x| explain(&x, &prep_scene))
+                |e| -> Result<(f64, u64), String> {
+                    let err = |x| explain(&x, &prep_scene);
+                    e.steps(4000).map_err(err)?;
+                    let crossings = e.observe().map_err(err)?.stats.crossings;
+                    Ok((lambda_max(e, alpha).map_err(err)?, crossings))
                 },
             )
             .map_err(|e| explain(&e, &prep_scene))??;
             let start = Prepared {
                 header: bufs.header,
                 arena: bufs.arena.clone(),
+                crossings,
             };
             for &integrator in &o.integrators {
                 let trial = |dt: f64| -> Result<bool, String> {
@@ -210,6 +222,7 @@ pub fn stability_map(o: &MapOptions) -> Result<(Vec<MapRow>, Vec<PathBuf>), Stri
                     alpha,
                     phi,
                     lambda_max: lambda,
+                    crossings,
                     dt_linear: stability_factor(integrator) / lambda,
                     dt_stable: lo,
                     dt_unstable: hi,
@@ -218,30 +231,40 @@ pub fn stability_map(o: &MapOptions) -> Result<(Vec<MapRow>, Vec<PathBuf>), Stri
         }
     }
     let mut csv = String::from(
-        "integrator,alpha,phi,lambda_max,dt_linear,dt_stable,dt_unstable,measured_over_linear\n",
+        "integrator,alpha,phi,crossings,lambda_max,dt_linear,dt_stable,dt_unstable,measured_over_linear\n",
     );
     let mut md = format!(
         "# Largest stable time step\n\nN = {}, gdot = {:e}, {} trial steps from a sheared state (4000 Euler steps of 0.005 after a random start).\n\n\
-         | integrator | alpha | phi | lambda_max | linear dt | measured stable dt | measured / linear |\n|---|---|---|---|---|---|---|\n",
+         A trial is stable when the guard never stops it, no spines cross that were not crossed at its start, and (without crossed spines) no overlap exceeds 0.9. Crossed pairs at the start (MODEL.md hazard 1) are counted: their force jumps at r = 0, so lambda_max there is the finite-difference image of that jump, not a stiffness.\n\n\
+         | integrator | alpha | phi | crossed pairs at start | lambda_max | linear dt | measured stable dt | measured / linear |\n|---|---|---|---|---|---|---|---|\n",
         o.n, o.gdot, o.steps
     );
     for r in &rows {
         let name = r.integrator.name();
         let ratio = r.dt_stable / r.dt_linear;
-        let ratio_text = if r.dt_linear.is_finite() {
+        let ratio_text = if r.crossings > 0 {
+            "(crossed spines: no stiffness)".to_string()
+        } else if r.dt_linear.is_finite() {
             format!("{ratio:.2}")
         } else {
             "(no linear limit)".to_string()
         };
         let _ = writeln!(
             csv,
-            "{name},{},{},{:e},{:e},{:e},{:e},{:.4}",
-            r.alpha, r.phi, r.lambda_max, r.dt_linear, r.dt_stable, r.dt_unstable, ratio
+            "{name},{},{},{},{:e},{:e},{:e},{:e},{:.4}",
+            r.alpha,
+            r.phi,
+            r.crossings,
+            r.lambda_max,
+            r.dt_linear,
+            r.dt_stable,
+            r.dt_unstable,
+            ratio
         );
         let _ = writeln!(
             md,
-            "| {name} | {} | {} | {:.3} | {:.4} | {:.4} | {ratio_text} |",
-            r.alpha, r.phi, r.lambda_max, r.dt_linear, r.dt_stable
+            "| {name} | {} | {} | {} | {:.3} | {:.4} | {:.4} | {ratio_text} |",
+            r.alpha, r.phi, r.crossings, r.lambda_max, r.dt_linear, r.dt_stable
         );
     }
     let write = |name: &str, text: &str| -> Result<PathBuf, String> {

@@ -1,53 +1,138 @@
-//! A small log-log line plot written as SVG, for reports that must open anywhere without a
-//! plotting stack.
+//! Small line plots written as SVG (linear or logarithmic axes, optional error bars), for reports
+//! that must open anywhere without a plotting stack.
 
 use std::fmt::Write as _;
 
-/// One named series of (x, y) points, both positive.
+/// One named series of (x, y) points (positive ones only on a logarithmic axis).
 pub struct Series {
     pub name: String,
     pub points: Vec<(f64, f64)>,
 }
 
-const COLORS: [&str; 6] = [
-    "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf",
+/// One named series of (x, y, error of y) points, drawn with error bars.
+pub struct ErrorSeries {
+    pub name: String,
+    pub points: Vec<(f64, f64, f64)>,
+}
+
+const COLORS: [&str; 8] = [
+    "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2",
 ];
 
-fn decades(lo: f64, hi: f64) -> (f64, f64) {
-    let (a, b) = (lo.log10().floor(), hi.log10().ceil());
-    if a == b {
-        (a - 1.0, b + 1.0)
-    } else {
-        (a, b)
+/// How one axis maps values.
+#[derive(Clone, Copy, PartialEq)]
+enum Scale {
+    Linear,
+    Log,
+}
+
+/// Axis range and tick values (in data units).
+struct Axis {
+    scale: Scale,
+    lo: f64,
+    hi: f64,
+    ticks: Vec<f64>,
+}
+
+impl Axis {
+    fn new(scale: Scale, values: impl Iterator<Item = f64>) -> Axis {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for v in values.filter(|v| v.is_finite() && (scale == Scale::Linear || *v > 0.0)) {
+            lo = lo.min(v);
+            hi = hi.max(v);
+        }
+        if !lo.is_finite() {
+            (lo, hi) = if scale == Scale::Log {
+                (0.1, 10.0)
+            } else {
+                (0.0, 1.0)
+            };
+        }
+        match scale {
+            Scale::Log => {
+                let (mut a, mut b) = (lo.log10().floor(), hi.log10().ceil());
+                if a == b {
+                    (a, b) = (a - 1.0, b + 1.0);
+                }
+                Axis {
+                    scale,
+                    lo: 10f64.powf(a),
+                    hi: 10f64.powf(b),
+                    ticks: (a as i32..=b as i32).map(|d| 10f64.powi(d)).collect(),
+                }
+            }
+            Scale::Linear => {
+                if lo == hi {
+                    let pad = if lo == 0.0 { 1.0 } else { 0.1 * lo.abs() };
+                    (lo, hi) = (lo - pad, hi + pad);
+                }
+                // About six ticks at 1, 2 or 5 times a power of ten.
+                let raw = (hi - lo) / 6.0;
+                let mag = 10f64.powf(raw.log10().floor());
+                let step = [1.0, 2.0, 5.0, 10.0]
+                    .iter()
+                    .map(|m| m * mag)
+                    .find(|s| *s >= raw)
+                    .unwrap_or(10.0 * mag);
+                let (a, b) = ((lo / step).floor() * step, (hi / step).ceil() * step);
+                let count = ((b - a) / step).round() as usize;
+                Axis {
+                    scale,
+                    lo: a,
+                    hi: b,
+                    ticks: (0..=count).map(|k| a + k as f64 * step).collect(),
+                }
+            }
+        }
+    }
+
+    /// Position in [0, 1] along the axis.
+    fn frac(&self, v: f64) -> f64 {
+        match self.scale {
+            Scale::Linear => (v - self.lo) / (self.hi - self.lo),
+            Scale::Log => (v.log10() - self.lo.log10()) / (self.hi.log10() - self.lo.log10()),
+        }
+    }
+
+    fn label(&self, v: f64) -> String {
+        match self.scale {
+            Scale::Log => format!("1e{}", v.log10().round() as i32),
+            Scale::Linear => {
+                let s = format!("{v:.6}");
+                let s = s.trim_end_matches('0').trim_end_matches('.');
+                if s == "-0" {
+                    "0".into()
+                } else {
+                    s.into()
+                }
+            }
+        }
+    }
+
+    fn shows(&self, v: f64) -> bool {
+        v.is_finite() && (self.scale == Scale::Linear || v > 0.0)
     }
 }
 
-/// A log-log plot with decade grid lines, markers, lines and a legend.
-pub fn loglog(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> String {
-    let (w, h, left, right, top, bottom) = (720.0, 480.0, 80.0, 180.0, 40.0, 60.0);
-    let pts: Vec<(f64, f64)> = series
-        .iter()
-        .flat_map(|s| s.points.iter().copied())
-        .filter(|(x, y)| *x > 0.0 && *y > 0.0)
-        .collect();
-    let (xmin, xmax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
-        (a.min(p.0), b.max(p.0))
-    });
-    let (ymin, ymax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
-        (a.min(p.1), b.max(p.1))
-    });
-    let (x0, x1) = if pts.is_empty() {
-        (0.0, 1.0)
-    } else {
-        decades(xmin, xmax)
-    };
-    let (y0, y1) = if pts.is_empty() {
-        (0.0, 1.0)
-    } else {
-        decades(ymin, ymax)
-    };
-    let px = |x: f64| left + (x.log10() - x0) / (x1 - x0) * (w - left - right);
-    let py = |y: f64| h - bottom - (y.log10() - y0) / (y1 - y0) * (h - top - bottom);
+fn draw(
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    scales: (Scale, Scale),
+    series: &[ErrorSeries],
+) -> String {
+    let (w, h, left, right, top, bottom) = (720.0, 480.0, 80.0, 190.0, 40.0, 60.0);
+    let all = || series.iter().flat_map(|s| s.points.iter().copied());
+    let xa = Axis::new(scales.0, all().map(|p| p.0));
+    let ya = Axis::new(
+        scales.1,
+        all().flat_map(|p| {
+            let e = if p.2.is_finite() { p.2 } else { 0.0 };
+            [p.1 - e, p.1 + e, p.1]
+        }),
+    );
+    let px = |x: f64| left + xa.frac(x) * (w - left - right);
+    let py = |y: f64| h - bottom - ya.frac(y) * (h - top - bottom);
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -59,23 +144,25 @@ pub fn loglog(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> Str
         r#"<text x="{}" y="24" font-size="15" text-anchor="middle">{title}</text>"#,
         (left + w - right) / 2.0
     );
-    for d in (x0 as i32)..=(x1 as i32) {
-        let x = px(10f64.powi(d));
+    for &t in &xa.ticks {
+        let x = px(t);
         let _ = writeln!(
             s,
-            r##"<line x1="{x}" y1="{top}" x2="{x}" y2="{}" stroke="#ddd"/><text x="{x}" y="{}" text-anchor="middle">1e{d}</text>"##,
+            r##"<line x1="{x:.1}" y1="{top}" x2="{x:.1}" y2="{}" stroke="#ddd"/><text x="{x:.1}" y="{}" text-anchor="middle">{}</text>"##,
             h - bottom,
-            h - bottom + 18.0
+            h - bottom + 18.0,
+            xa.label(t)
         );
     }
-    for d in (y0 as i32)..=(y1 as i32) {
-        let y = py(10f64.powi(d));
+    for &t in &ya.ticks {
+        let y = py(t);
         let _ = writeln!(
             s,
-            r##"<line x1="{left}" y1="{y}" x2="{}" y2="{y}" stroke="#ddd"/><text x="{}" y="{}" text-anchor="end">1e{d}</text>"##,
+            r##"<line x1="{left}" y1="{y:.1}" x2="{}" y2="{y:.1}" stroke="#ddd"/><text x="{}" y="{:.1}" text-anchor="end">{}</text>"##,
             w - right,
             left - 6.0,
-            y + 4.0
+            y + 4.0,
+            ya.label(t)
         );
     }
     let _ = writeln!(
@@ -98,11 +185,15 @@ pub fn loglog(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> Str
     );
     for (k, ser) in series.iter().enumerate() {
         let c = COLORS[k % COLORS.len()];
-        let path: Vec<String> = ser
+        let shown: Vec<(f64, f64, f64)> = ser
             .points
             .iter()
-            .filter(|(x, y)| *x > 0.0 && *y > 0.0)
-            .map(|&(x, y)| format!("{:.1},{:.1}", px(x), py(y)))
+            .copied()
+            .filter(|p| xa.shows(p.0) && ya.shows(p.1))
+            .collect();
+        let path: Vec<String> = shown
+            .iter()
+            .map(|&(x, y, _)| format!("{:.1},{:.1}", px(x), py(y)))
             .collect();
         if !path.is_empty() {
             let _ = writeln!(
@@ -111,7 +202,19 @@ pub fn loglog(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> Str
                 path.join(" ")
             );
         }
-        for &(x, y) in ser.points.iter().filter(|(x, y)| *x > 0.0 && *y > 0.0) {
+        for &(x, y, e) in &shown {
+            if e.is_finite() && e > 0.0 {
+                let (lo, hi) = (y - e, y + e);
+                let lo = if ya.shows(lo) { lo } else { ya.lo };
+                let _ = writeln!(
+                    s,
+                    r#"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{c}"/>"#,
+                    px(x),
+                    py(lo),
+                    px(x),
+                    py(hi)
+                );
+            }
             let _ = writeln!(
                 s,
                 r#"<circle cx="{:.1}" cy="{:.1}" r="3.5" fill="{c}"/>"#,
@@ -132,4 +235,74 @@ pub fn loglog(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> Str
     }
     s.push_str("</svg>\n");
     s
+}
+
+fn without_errors(series: &[Series]) -> Vec<ErrorSeries> {
+    series
+        .iter()
+        .map(|s| ErrorSeries {
+            name: s.name.clone(),
+            points: s.points.iter().map(|&(x, y)| (x, y, f64::NAN)).collect(),
+        })
+        .collect()
+}
+
+/// A log-log plot with decade grid lines, markers, lines and a legend.
+pub fn loglog(title: &str, xlabel: &str, ylabel: &str, series: &[Series]) -> String {
+    draw(
+        title,
+        xlabel,
+        ylabel,
+        (Scale::Log, Scale::Log),
+        &without_errors(series),
+    )
+}
+
+/// A plot with linear axes and error bars.
+pub fn linear(title: &str, xlabel: &str, ylabel: &str, series: &[ErrorSeries]) -> String {
+    draw(
+        title,
+        xlabel,
+        ylabel,
+        (Scale::Linear, Scale::Linear),
+        series,
+    )
+}
+
+/// A plot with linear x and logarithmic y, with error bars (distributions, spectra).
+pub fn semilog_y(title: &str, xlabel: &str, ylabel: &str, series: &[ErrorSeries]) -> String {
+    draw(title, xlabel, ylabel, (Scale::Linear, Scale::Log), series)
+}
+
+/// A log-log plot with error bars.
+pub fn loglog_errors(title: &str, xlabel: &str, ylabel: &str, series: &[ErrorSeries]) -> String {
+    draw(title, xlabel, ylabel, (Scale::Log, Scale::Log), series)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn linear_ticks_cover_the_data_at_round_steps() {
+        let a = Axis::new(Scale::Linear, [0.81, 0.95].into_iter());
+        assert!(a.lo <= 0.81 && a.hi >= 0.95);
+        assert!(a.ticks.len() >= 4 && a.ticks.len() <= 13, "{:?}", a.ticks);
+        assert_eq!(a.label(0.8200000000000001), "0.82");
+    }
+
+    #[test]
+    fn every_point_and_error_bar_is_drawn() {
+        let svg = linear(
+            "t",
+            "x",
+            "y",
+            &[ErrorSeries {
+                name: "a".into(),
+                points: vec![(0.0, 1.0, 0.1), (1.0, 2.0, 0.2), (2.0, 1.5, f64::NAN)],
+            }],
+        );
+        assert_eq!(svg.matches("<circle").count(), 3 + 1);
+        assert_eq!(svg.matches("stroke=\"#1f77b4\"/>").count(), 2);
+    }
 }

@@ -72,6 +72,11 @@ pub const CHANNELS: &[(&str, &str, &str)] = &[
         HASH,
         "FNV-1a 64 hash of the full state after `step` steps",
     ),
+    (
+        "/distributions",
+        DISTRIBUTIONS,
+        "the distributions the scene asks for ([observe]: P(vartheta), C(y), omega/gdot, strain to rotate by pi), normalised with block error bars; once, at the end of a run",
+    ),
 ];
 
 /// The channel of embedded checkpoints: each message is the bytes of a checkpoint file
@@ -147,6 +152,11 @@ pub fn hash_message(step: u64, strain: f64, time: f64, hash: u64) -> Message {
     )
 }
 
+/// The distributions of a run (as in summary.json), at its end.
+pub fn distributions_message(time: f64, body: &Value) -> Message {
+    json_message("/distributions", time, body.clone())
+}
+
 /// An embedded checkpoint.
 pub fn checkpoint_message(time: f64, bytes: Vec<u8>) -> Message {
     Message {
@@ -160,6 +170,7 @@ const SCALAR: &str = "shearsim.Scalar";
 const NEMATIC: &str = "shearsim.Nematic";
 const TENSOR: &str = "shearsim.Tensor2";
 const HASH: &str = "shearsim.StateHash";
+const DISTRIBUTIONS: &str = "shearsim.Distributions";
 
 fn schema(name: &str) -> Value {
     let number = json!({"type": ["number", "null"]});
@@ -249,7 +260,7 @@ impl TraceWriter {
             .library(concat!("shearsim ", env!("CARGO_PKG_VERSION")));
         let mut writer = options.create(BufWriter::new(file)).map_err(|e| err(&e))?;
         let mut schema_ids = BTreeMap::new();
-        for name in [SCALAR, NEMATIC, TENSOR, HASH] {
+        for name in [SCALAR, NEMATIC, TENSOR, HASH, DISTRIBUTIONS] {
             let data = serde_json::to_vec(&schema(name)).expect("schema is valid JSON");
             let id = writer
                 .add_schema(name, "jsonschema", &data)
