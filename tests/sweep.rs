@@ -31,6 +31,8 @@ phi = [0.80, 0.86]
 seed = [3, 4]
 [set]
 every = 100
+[observe]
+contact_angles = 8
 "#;
 
 fn write_files(dir: &Path, sweep: &str) -> std::path::PathBuf {
@@ -80,6 +82,9 @@ fn an_interrupted_sweep_finishes_with_the_same_table() {
         // Two curves (seed 3 and seed 4) of two points each.
         assert_eq!(svg.matches("<polyline").count(), 2, "{name}");
     }
+    // Each point's P(vartheta) in one overlay.
+    let svg = std::fs::read_to_string(whole.join("distributions_contact_angles.svg")).unwrap();
+    assert_eq!(svg.matches("<polyline").count(), 4);
     // Again: everything is skipped and the table is unchanged.
     let o = sweep_cmd(&file, &whole).output().unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);

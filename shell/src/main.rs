@@ -49,6 +49,10 @@ enum Command {
     /// The largest stable dt of each explicit integrator against phi and alpha, measured, beside
     /// the linear estimate from the largest eigenvalue of the contact stiffness.
     StabilityMap(StabilityArgs),
+    /// Spectra of S2(gamma) and th2(gamma) against omega/gdot with fitted tail exponents, and
+    /// block-averaged means, from a trace after its transient; writes analysis.md/.json,
+    /// spectrum.csv and spectrum.svg.
+    Analyze(AnalyzeArgs),
     /// Run every combination of a sweep file's values (in parallel, restartable: finished points
     /// are skipped, interrupted ones resumed), then write table.csv and the standard plots.
     Sweep(SweepArgs),
@@ -91,6 +95,28 @@ struct ConvergeArgs {
     #[arg(long, value_name = "DT")]
     reference_dt: Option<f64>,
     /// Output directory [default: runs/<scene name>-converge].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct AnalyzeArgs {
+    /// The trace (trace.mcap of a run).
+    trace: PathBuf,
+    /// Strain of the transient to leave out [default: the scene's].
+    #[arg(long, value_name = "G")]
+    transient: Option<f64>,
+    /// Welch segment length in samples, a power of two [default: the largest <= samples/4].
+    #[arg(long, value_name = "N")]
+    segment: Option<usize>,
+    /// Fitted range of omega/gdot, "lo,hi" [default: 10 x the lowest frequency to half the
+    /// Nyquist frequency].
+    #[arg(long, value_name = "LO,HI", value_delimiter = ',', num_args = 2)]
+    fit: Option<Vec<f64>>,
+    /// Blocks for the error bars of the means.
+    #[arg(long, default_value_t = 32)]
+    blocks: usize,
+    /// Output directory [default: <trace directory>/analysis].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
 }
@@ -381,6 +407,39 @@ fn parse_integrators(names: &[String]) -> Result<Vec<shearsim::scene::Integrator
         .collect()
 }
 
+fn run_analyze(a: AnalyzeArgs) -> Result<ExitCode, String> {
+    let fit = match a.fit.as_deref() {
+        None => None,
+        Some([lo, hi]) if lo > &0.0 && lo < hi => Some((*lo, *hi)),
+        Some(v) => return Err(format!("--fit {v:?}: allowed lo,hi with 0 < lo < hi")),
+    };
+    if a.blocks < 2 {
+        return Err(format!("--blocks {}: allowed 2 or more", a.blocks));
+    }
+    let out = a.out.unwrap_or_else(|| {
+        a.trace
+            .parent()
+            .unwrap_or(std::path::Path::new("."))
+            .join("analysis")
+    });
+    let opts = shearsim::analyze::AnalyzeOptions {
+        transient: a.transient,
+        segment: a.segment,
+        fit,
+        blocks: a.blocks,
+        out,
+    };
+    let r = shearsim::analyze::analyze(&a.trace, &opts)?;
+    print!(
+        "{}",
+        std::fs::read_to_string(&r.files[1]).map_err(|e| e.to_string())?
+    );
+    for f in &r.files {
+        println!("wrote {}", f.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run_sweep(a: SweepArgs) -> Result<ExitCode, String> {
     use shearsim::sweep::{run_points, write_results, Outcome, Sweep};
     let sweep = Sweep::load(&a.sweep)?;
@@ -493,6 +552,7 @@ fn run_tool(c: Command) -> Result<ExitCode, String> {
         Command::Converge(a) => run_converge(a),
         Command::StabilityMap(a) => run_stability(a),
         Command::Sweep(a) => run_sweep(a),
+        Command::Analyze(a) => run_analyze(a),
         Command::Inspect { trace } => {
             print!("{}", shearsim::inspect::inspect(&trace)?);
             Ok(ExitCode::SUCCESS)

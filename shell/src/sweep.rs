@@ -56,6 +56,8 @@ struct SweepFile {
     set: BTreeMap<String, toml::Value>,
     #[serde(default)]
     plot: PlotSpec,
+    /// Distributions every point records (the scene's [observe]).
+    observe: Option<crate::scene::Observe>,
 }
 
 #[derive(Deserialize, Default, Clone)]
@@ -206,6 +208,9 @@ impl Sweep {
             }
         }
         let mut fixed = base;
+        if let Some(o) = &file.observe {
+            fixed.observe = o.clone();
+        }
         for (key, v) in &file.set {
             if file.vary.contains_key(key) {
                 return Err(format!("sweep: {key} is both varied and set"));
@@ -504,6 +509,57 @@ pub fn plots(sweep: &Sweep, rows: &[TableRow]) -> Vec<(String, String)> {
     out
 }
 
+/// P(vartheta) and C(y) of every complete point that recorded them, one curve per point
+/// (`distributions_contact_angles.svg`, `distributions_correlation.svg`).
+pub fn overlays(sweep: &Sweep, out: &Path) -> Vec<(String, String)> {
+    let mut plots = Vec::new();
+    for (key, file, title, x, y, skip_first) in [
+        (
+            "contact_angles",
+            "distributions_contact_angles.svg",
+            "contact location P(vartheta)",
+            "vartheta (rad)",
+            "P(vartheta)",
+            false,
+        ),
+        (
+            "correlation",
+            "distributions_correlation.svg",
+            "transverse density correlation C(y)",
+            "y (D_s)",
+            "C(y)",
+            true,
+        ),
+    ] {
+        let mut series = Vec::new();
+        for p in &sweep.points {
+            let dir = out.join(&p.name);
+            let Some(s) = summary_of(&dir).filter(|s| s["status"] == "complete") else {
+                continue;
+            };
+            let Some(bins) = s["distributions"][key]["bins"].as_array() else {
+                continue;
+            };
+            let points: Vec<(f64, f64, f64)> = bins
+                .iter()
+                .skip(usize::from(skip_first))
+                .map(|b| {
+                    let f = |k: usize| b[k].as_f64().unwrap_or(f64::NAN);
+                    (f(0), f(1), f(2))
+                })
+                .collect();
+            series.push(ErrorSeries {
+                name: p.name.clone(),
+                points,
+            });
+        }
+        if !series.is_empty() {
+            plots.push((file.to_string(), linear(title, x, y, &series)));
+        }
+    }
+    plots
+}
+
 /// Collects the table and draws the plots into `out`; returns the files written.
 pub fn write_results(sweep: &Sweep, out: &Path) -> Result<(Vec<PathBuf>, usize), String> {
     let rows = collect(sweep, out);
@@ -517,6 +573,9 @@ pub fn write_results(sweep: &Sweep, out: &Path) -> Result<(Vec<PathBuf>, usize),
     };
     put("table.csv", &table_csv(sweep, &rows))?;
     for (name, svg) in plots(sweep, &rows) {
+        put(&name, &svg)?;
+    }
+    for (name, svg) in overlays(sweep, out) {
         put(&name, &svg)?;
     }
     Ok((files, rows.len()))
