@@ -27,9 +27,41 @@ impl HostFlow {
         }
     }
 
+    /// Pure shear at strain rate gdot: G_xx = -G_yy = gdot/2, so the box stretches as
+    /// L_x = L_x(0) e^(g/2), L_y = L_y(0) e^(-g/2) with g = gdot t (MODEL.md section 3).
+    pub fn pure_shear(gdot: f64) -> Self {
+        HostFlow {
+            gxx: 0.5 * gdot,
+            gxy: 0.0,
+            gyx: 0.0,
+        }
+    }
+
     /// The rate of strain that drives the Lees-Edwards offset.
     pub fn shear_rate(&self) -> f64 {
         self.gxy
+    }
+
+    /// The rate at which the box stretches along x (and shrinks along y): G_xx.
+    pub fn stretch_rate(&self) -> f64 {
+        self.gxx
+    }
+
+    /// The strain rate gdot: sqrt(2 E:E) with E the symmetric part of G, which is G_xy for
+    /// simple shear (returned as given) and 2 G_xx for pure shear.
+    pub fn strain_rate(&self) -> f64 {
+        if self.gxx == 0.0 && self.gyx == 0.0 {
+            self.gxy
+        } else {
+            let e = self.gxy + self.gyx;
+            libm::sqrt(4.0 * self.gxx * self.gxx + e * e)
+        }
+    }
+
+    /// Whether periodic boundaries exist for this G here: simple shear (G_xy only, Lees-Edwards)
+    /// or pure shear (G_xx only, a deforming rectangle).
+    pub fn has_boundaries(&self) -> bool {
+        self.gyx == 0.0 && (self.gxx == 0.0 || self.gxy == 0.0)
     }
 
     #[inline(always)]

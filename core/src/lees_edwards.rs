@@ -1,27 +1,47 @@
-//! The Lees-Edwards periodic box of simple shear (v_host = gdot y x).
+//! The periodic box: Lees-Edwards for simple shear (v_host = gdot y x), a deforming rectangle
+//! for pure shear.
 //!
-//! The box is square, L x L, centred on the origin: x, y in [-L/2, L/2). The image of the box
-//! above is displaced along x by `offset * L`, where `offset` is the accumulated strain kept in
-//! [-1/2, 1/2) (MODEL.md section 3). With no shear the offset stays 0 and this is the ordinary
-//! periodic box.
+//! The box is L_x x L_y, centred on the origin: x in [-L_x/2, L_x/2), y in [-L_y/2, L_y/2). The
+//! image of the box above is displaced along x by `offset * L_y`, where `offset` is the
+//! accumulated shear strain kept in [-1/2, 1/2) (MODEL.md section 3). Without simple shear the
+//! offset stays 0 and this is the ordinary periodic box (of the current shape, in pure shear).
 
 /// The box at one instant (one integrator stage), with everything the pair loop needs precomputed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LeesEdwards {
-    pub l: f64,
-    pub half_l: f64,
-    /// Image displacement along x of the box above: offset * L.
+    pub lx: f64,
+    pub ly: f64,
+    pub half_lx: f64,
+    pub half_ly: f64,
+    /// Image displacement along x of the box above: offset * L_y.
     pub shift: f64,
     pub offset: f64,
 }
 
 impl LeesEdwards {
+    /// A square L x L box.
     pub fn new(l: f64, offset: f64) -> Self {
+        Self::rect(l, l, offset)
+    }
+
+    /// An L_x x L_y box.
+    pub fn rect(lx: f64, ly: f64, offset: f64) -> Self {
         LeesEdwards {
-            l,
-            half_l: 0.5 * l,
-            shift: offset * l,
+            lx,
+            ly,
+            half_lx: 0.5 * lx,
+            half_ly: 0.5 * ly,
+            shift: offset * ly,
             offset,
+        }
+    }
+
+    /// The shorter side.
+    pub fn min_side(&self) -> f64 {
+        if self.lx < self.ly {
+            self.lx
+        } else {
+            self.ly
         }
     }
 
@@ -34,17 +54,17 @@ impl LeesEdwards {
     pub fn separation(&self, xi: f64, yi: f64, xj: f64, yj: f64) -> (f64, f64) {
         let mut dx = xj - xi;
         let mut dy = yj - yi;
-        if dy > self.half_l {
-            dy -= self.l;
+        if dy > self.half_ly {
+            dy -= self.ly;
             dx -= self.shift;
-        } else if dy < -self.half_l {
-            dy += self.l;
+        } else if dy < -self.half_ly {
+            dy += self.ly;
             dx += self.shift;
         }
-        if dx > self.half_l {
-            dx -= self.l;
-        } else if dx < -self.half_l {
-            dx += self.l;
+        if dx > self.half_lx {
+            dx -= self.lx;
+        } else if dx < -self.half_lx {
+            dx += self.lx;
         }
         (dx, dy)
     }
@@ -54,17 +74,17 @@ impl LeesEdwards {
     #[inline(always)]
     pub fn wrap(&self, x: f64, y: f64) -> (f64, f64) {
         let (mut x, mut y) = (x, y);
-        if y >= self.half_l {
-            y -= self.l;
+        if y >= self.half_ly {
+            y -= self.ly;
             x -= self.shift;
-        } else if y < -self.half_l {
-            y += self.l;
+        } else if y < -self.half_ly {
+            y += self.ly;
             x += self.shift;
         }
-        if x >= self.half_l {
-            x -= self.l;
-        } else if x < -self.half_l {
-            x += self.l;
+        if x >= self.half_lx {
+            x -= self.lx;
+        } else if x < -self.half_lx {
+            x += self.lx;
         }
         (x, y)
     }

@@ -13,6 +13,12 @@
 //! strain since the build, a pair outside reach + skin at the build can now be inside reach only if
 //! 2 m (1 + |dg|) + |dg| reach >= skin (the affine flow shears each pair by dg times its height,
 //! and only pairs within reach + 2m in height can come into contact).
+//!
+//! In pure shear the box itself deforms: cells are laid out afresh for the box of each build, and
+//! displacements are measured against the affine stretch A = diag(L_x/L_x0, L_y/L_y0) since the
+//! build. A pair's separation is then at least s_min |d_0| - 2 m (s_min the smaller stretch), so
+//! a pair outside reach + skin at the build can be inside reach only if
+//! 2 m + (reach + skin)(1 - s_min) >= skin.
 
 use heapless::Vec as FixedVec;
 
@@ -29,6 +35,8 @@ pub struct ListSettings {
     pub min_cell: f64,
     /// Cell width along s relative to the height: 1 + the largest |offset| (1.5 for simple shear).
     pub shear_factor: f64,
+    /// The box deforms (pure shear): the rebuild rule measures against the box's stretch.
+    pub deforming: bool,
 }
 
 /// The buffers of a neighbour list, lent by the caller.
@@ -43,6 +51,9 @@ pub struct NeighbourList<'a> {
     /// Largest pair reach (centre distance at which any two particles can touch).
     reach_max: f64,
     strain0: f64,
+    /// The box at the last build.
+    lx0: f64,
+    ly0: f64,
     valid: bool,
     builds: u64,
 }
@@ -114,6 +125,8 @@ impl<'a> NeighbourList<'a> {
             settings,
             reach_max,
             strain0: 0.0,
+            lx0: 1.0,
+            ly0: 1.0,
             valid: false,
             builds: 0,
         })
@@ -140,6 +153,13 @@ impl<'a> NeighbourList<'a> {
         self.valid = false;
     }
 
+    /// How the box moves: the cell width factor and whether it deforms (see [`ListSettings`]).
+    pub fn set_motion(&mut self, shear_factor: f64, deforming: bool) {
+        self.settings.shear_factor = shear_factor;
+        self.settings.deforming = deforming;
+        self.valid = false;
+    }
+
     /// Forces a rebuild at the next check (after the state was changed from outside).
     pub fn invalidate(&mut self) {
         self.valid = false;
@@ -156,16 +176,19 @@ impl<'a> NeighbourList<'a> {
         if !self.valid {
             return true;
         }
+        if self.settings.deforming {
+            return self.needs_rebuild_deformed(cols, bx);
+        }
         let dg = strain - self.strain0;
         let mut m2: f64 = 0.0;
         for i in 0..cols.x.len() {
             let y0 = self.y0[i];
             let (mut dx, dy) = bx.separation(self.x0[i] + dg * y0, y0, cols.x[i], cols.y[i]);
             // The affinely advected reference point may sit outside the box: reduce once more.
-            if dx > bx.half_l {
-                dx -= bx.l;
-            } else if dx < -bx.half_l {
-                dx += bx.l;
+            if dx > bx.half_lx {
+                dx -= bx.lx;
+            } else if dx < -bx.half_lx {
+                dx += bx.lx;
             }
             let d2 = dx * dx + dy * dy;
             if d2 > m2 {
@@ -178,6 +201,23 @@ impl<'a> NeighbourList<'a> {
         2.0 * m * (1.0 + dg) + dg * self.reach_max >= self.settings.skin
     }
 
+    /// The rebuild rule of a deforming box (see the module text).
+    fn needs_rebuild_deformed(&self, cols: &Columns<'_>, bx: &LeesEdwards) -> bool {
+        let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
+        let mut m2: f64 = 0.0;
+        for i in 0..cols.x.len() {
+            let (dx, dy) = bx.separation(self.x0[i] * fx, self.y0[i] * fy, cols.x[i], cols.y[i]);
+            let d2 = dx * dx + dy * dy;
+            if d2 > m2 {
+                m2 = d2;
+            }
+        }
+        let m = libm::sqrt(m2);
+        let smin = if fx < fy { fx } else { fy };
+        let skin = self.settings.skin;
+        2.0 * m + (self.reach_max + skin) * (1.0 - smin) >= skin
+    }
+
     /// Builds the cell list and the half neighbour list for the positions in `cols`.
     pub fn build<F: Fn(f64, f64) -> f64>(
         &mut self,
@@ -188,11 +228,11 @@ impl<'a> NeighbourList<'a> {
     ) -> Result<(), Error> {
         self.valid = false;
         let n = cols.x.len();
-        let l = bx.l;
+        let (lx, ly) = (bx.lx, bx.ly);
         let range = self.range();
-        if l < 2.0 * range {
+        if bx.min_side() < 2.0 * range {
             return Err(Error::BoxTooSmall {
-                length: l,
+                length: bx.min_side(),
                 need: 2.0 * range,
             });
         }
@@ -201,8 +241,8 @@ impl<'a> NeighbourList<'a> {
         } else {
             range
         };
-        let ncy = ((l / height) as usize).max(1);
-        let ncs = ((l / (self.settings.shear_factor * height)) as usize).max(1);
+        let ncy = ((ly / height) as usize).max(1);
+        let ncs = ((lx / (self.settings.shear_factor * height)) as usize).max(1);
         let ncells = ncs * ncy;
         if self.cell_start.len() < ncells + 1 {
             return Err(Error::Capacity {
@@ -211,16 +251,16 @@ impl<'a> NeighbourList<'a> {
                 need: ncells,
             });
         }
-        let (sy, ss) = (ncy as f64 / l, ncs as f64 / l);
+        let (sy, ss) = (ncy as f64 / ly, ncs as f64 / lx);
         let cell_of = |x: f64, y: f64| -> usize {
-            let mut yc = y + bx.half_l;
+            let mut yc = y + bx.half_ly;
             if yc < 0.0 {
-                yc += l;
-            } else if yc >= l {
-                yc -= l;
+                yc += ly;
+            } else if yc >= ly {
+                yc -= ly;
             }
-            let s = x - bx.offset * y + bx.half_l;
-            let sc = s - l * libm::floor(s / l);
+            let s = x - bx.offset * y + bx.half_lx;
+            let sc = s - lx * libm::floor(s / lx);
             let iy = ((yc * sy) as usize).min(ncy - 1);
             let is = ((sc * ss) as usize).min(ncs - 1);
             iy * ncs + is
@@ -291,6 +331,7 @@ impl<'a> NeighbourList<'a> {
         self.x0.copy_from_slice(cols.x);
         self.y0.copy_from_slice(cols.y);
         self.strain0 = strain;
+        (self.lx0, self.ly0) = (lx, ly);
         self.valid = true;
         self.builds += 1;
         Ok(())

@@ -339,6 +339,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             skin: params.skin,
             min_cell: params.cell_size,
             shear_factor: if params.gdot > 0.0 { 1.5 } else { 1.0 },
+            deforming: false,
         };
         let list = NeighbourList::new(
             x0,
@@ -353,7 +354,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         if header.dt == 0.0 {
             header.dt = params.dt;
         }
-        let l = header.lx;
+        let l = if header.lx < header.ly {
+            header.lx
+        } else {
+            header.ly
+        };
         if l < 2.0 * list.range() {
             return Err(Error::BoxTooSmall {
                 length: l,
@@ -424,12 +429,49 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.list.builds()
     }
 
+    /// The strain rate gdot of the host flow (simple or pure shear).
     pub fn gdot(&self) -> f64 {
-        self.flow.shear_rate()
+        self.flow.strain_rate()
+    }
+
+    pub fn flow(&self) -> HostFlow {
+        self.flow
+    }
+
+    /// Replaces the host flow (simple shear at the scene's rate is the default). Boundaries exist
+    /// for simple shear (G_xy only: Lees-Edwards) and pure shear (G_xx only: the box deforms
+    /// with the flow, L_x growing as e^(G_xx t) and L_y shrinking so that the area stays).
+    pub fn set_flow(&mut self, flow: HostFlow) -> Result<(), Error> {
+        let finite = flow.gxx.is_finite() && flow.gxy.is_finite() && flow.gyx.is_finite();
+        if !finite || !flow.has_boundaries() {
+            return Err(Error::InvalidParameter {
+                name: "velocity gradient",
+                value: flow.gyx,
+                allowed: "finite, with G_yx = 0 and either G_xx = 0 (simple shear, Lees-Edwards) \
+                          or G_xy = 0 (pure shear, a deforming box)",
+            });
+        }
+        self.flow = flow;
+        let shear_factor = if flow.gxy != 0.0 { 1.5 } else { 1.0 };
+        self.list.set_motion(shear_factor, flow.gxx != 0.0);
+        Ok(())
     }
 
     fn box_at(&self, offset: f64) -> LeesEdwards {
-        LeesEdwards::new(self.header.lx, offset)
+        LeesEdwards::rect(self.header.lx, self.header.ly, offset)
+    }
+
+    /// The box `tau` after the current state's time: the Lees-Edwards offset advanced by
+    /// G_xy tau, the sides stretched by e^(+-G_xx tau) (pure shear; L_y = area / L_x).
+    fn box_after(&self, tau: f64) -> LeesEdwards {
+        let offset = advance_offset(self.header.le_offset, self.flow.gxy * tau);
+        let (lx, ly) = (self.header.lx, self.header.ly);
+        if self.flow.gxx == 0.0 {
+            LeesEdwards::rect(lx, ly, offset)
+        } else {
+            let lx1 = lx * libm::exp(self.flow.gxx * tau);
+            LeesEdwards::rect(lx1, (lx * ly) / lx1, offset)
+        }
     }
 
     /// The stability guard's overlap limit: a pair overlapping by more than `limit` (1 - r/d, in
@@ -490,7 +532,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let mut rng = Pcg64::seed_from_u64(seed);
         self.header.seed = seed;
         let target = self.header.lx;
-        match self.draw_without_crossings(&mut rng, target, PATIENCE, CROSSING_FRACTION) {
+        let aspect = self.header.ly / self.header.lx;
+        match self.draw_without_crossings(&mut rng, target, aspect, PATIENCE, CROSSING_FRACTION) {
             Ok(rounds) => {
                 let placement = Placement {
                     rounds,
@@ -536,7 +579,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     }
 
     fn compressed_placement(&mut self, rng: &mut Pcg64, fraction: f64) -> Result<Placement, Error> {
-        let target = self.header.lx;
+        let (target, target_y) = (self.header.lx, self.header.ly);
+        let aspect = target_y / target;
         let min_cell = self.list.min_cell();
         let l0 = target / libm::sqrt(fraction);
         // Cells no smaller than the target box would have: the lent cell capacity holds.
@@ -544,9 +588,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         // Spines keep a margin: nearly crossed spines could be pushed through each other by the
         // relaxation.
         let result = self
-            .draw_without_crossings(rng, l0, PATIENCE, COMPRESSION_MARGIN)
+            .draw_without_crossings(rng, l0, aspect, PATIENCE, COMPRESSION_MARGIN)
             .and_then(|rounds| {
-                let steps = self.compress(l0, target)?;
+                let steps = self.compress(l0, target, aspect)?;
                 Ok(Placement {
                     rounds,
                     drawn_at_fraction: Some(fraction),
@@ -556,27 +600,29 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.list.set_min_cell(min_cell);
         self.list.invalidate();
         self.header.lx = target;
-        self.header.ly = target;
+        self.header.ly = target_y;
         let placement = result?;
         self.placement = Some(placement);
         Ok(placement)
     }
 
-    /// Draws every particle in an l x l box and re-draws crossing ones until none cross, giving up
-    /// when `patience` rounds have not lowered the best count of crossings.
+    /// Draws every particle in an l x (aspect l) box and re-draws crossing ones until none cross,
+    /// giving up when `patience` rounds have not lowered the best count of crossings.
     fn draw_without_crossings(
         &mut self,
         rng: &mut Pcg64,
         l: f64,
+        aspect: f64,
         patience: usize,
         margin: f64,
     ) -> Result<usize, Error> {
+        let ly = l * aspect;
         self.header.lx = l;
-        self.header.ly = l;
+        self.header.ly = ly;
         let n = self.n();
         let draw = |cols: &mut ColumnsMut<'a>, i: usize, rng: &mut Pcg64| {
             cols.x[i] = (init::uniform(rng) - 0.5) * l;
-            cols.y[i] = (init::uniform(rng) - 0.5) * l;
+            cols.y[i] = (init::uniform(rng) - 0.5) * ly;
             let (ux, uy) = init::unit_vector(rng);
             cols.ux[i] = ux;
             cols.uy[i] = uy;
@@ -649,7 +695,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// until no overlap exceeds `COMPRESSION_OVERLAP` (at most `RELAX_CAP` steps a stage). Each
     /// shrink moves neighbours by at most 1% of a small diameter relative to each other.
     /// Returns the number of relaxation steps; the clock and the strain are reset afterwards.
-    fn compress(&mut self, l0: f64, target: f64) -> Result<u64, Error> {
+    fn compress(&mut self, l0: f64, target: f64, aspect: f64) -> Result<u64, Error> {
         const RELAX_CAP: u64 = 5000;
         const COMPRESSION_OVERLAP: f64 = 0.25;
         let flow = self.flow;
@@ -672,7 +718,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             }
             l = next;
             self.header.lx = l;
-            self.header.ly = l;
+            self.header.ly = l * aspect;
             self.list.set_min_cell(range * l / target);
             self.list.invalidate();
             for _ in 0..RELAX_CAP {
@@ -1005,7 +1051,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         bx1: &LeesEdwards,
     ) -> Result<(), Error> {
         let n = self.n();
-        let half = self.box_at(advance_offset(self.header.le_offset, 0.5 * dstrain));
+        let half = self.box_after(0.5 * dt);
         self.save_start();
         let stages: [(f64, f64, f64, &LeesEdwards); 3] = [
             (0.5 * dt, 2.0, strain0 + 0.5 * dstrain, &half),
@@ -1078,10 +1124,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let clamped = room > 0.0 && room < h;
             let h_step = if clamped { room } else { h };
             self.dt = h_step;
-            let outcome = self.bs23_attempt(h_step, strain0, offset0);
+            let outcome = self.bs23_attempt(h_step, strain0);
             let shrink = match outcome {
                 Ok(e) if e <= 1.0 => {
-                    self.bs23_accept(h_step, offset0);
+                    self.bs23_accept(h_step);
                     let factor = if e > 0.0 {
                         (0.9 / libm::cbrt(e)).clamp(0.2, 5.0)
                     } else {
@@ -1116,9 +1162,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     }
 
     /// Stages 2 to 4 of one attempt; returns the error norm. Leaves q' (unwrapped) in the columns.
-    fn bs23_attempt(&mut self, h: f64, strain0: f64, offset0: f64) -> Result<f64, Error> {
+    fn bs23_attempt(&mut self, h: f64, strain0: f64) -> Result<f64, Error> {
         let n = self.n();
-        let gdot = self.flow.shear_rate();
+        let gdot = self.flow.strain_rate();
         // (stage fraction c, coefficients on k1, k2) for the positions of stages 2 and 3.
         let stages: [(f64, f64, f64); 2] = [(0.5, 0.5, 0.0), (0.75, 0.0, 0.75)];
         for (k, (c, a1, a2)) in stages.into_iter().enumerate() {
@@ -1139,7 +1185,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                     cols.uy[i] = uy;
                 }
             }
-            let bx = self.box_at(advance_offset(offset0, gdot * (c * h)));
+            let bx = self.box_after(c * h);
             self.evaluate(&bx, strain0 + gdot * (c * h), &mut NoObserver)?;
             let base = 7 + 3 * k;
             self.saved[base].copy_from_slice(self.vx);
@@ -1161,7 +1207,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 cols.uy[i] = uy;
             }
         }
-        let bx1 = self.box_at(advance_offset(offset0, gdot * h));
+        let bx1 = self.box_after(h);
         self.evaluate(&bx1, strain0 + gdot * h, &mut NoObserver)?;
         let sv = &self.saved;
         let mut e: f64 = 0.0;
@@ -1186,11 +1232,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     }
 
     /// Completes an accepted attempt: wraps q', accumulates the angles, advances the clock.
-    fn bs23_accept(&mut self, h: f64, offset0: f64) {
+    fn bs23_accept(&mut self, h: f64) {
         let n = self.n();
-        let gdot = self.flow.shear_rate();
-        let offset1 = advance_offset(offset0, gdot * h);
-        let bx1 = self.box_at(offset1);
+        let gdot = self.flow.strain_rate();
+        let bx1 = self.box_after(h);
         let sv = &self.saved;
         let cols = &mut self.cols;
         for i in 0..n {
@@ -1204,7 +1249,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         hd.step += 1;
         hd.time += h;
         hd.strain += gdot * h;
-        hd.le_offset = offset1;
+        (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
     }
 
     /// One linearly implicit Euler step (see [`crate::implicit`]): forces and the contacts'
@@ -1217,10 +1262,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         first: &mut FirstStage<'_>,
     ) -> Result<(), Error> {
         let dt = self.dt;
-        let dstrain = self.flow.shear_rate() * dt;
+        let dstrain = self.flow.strain_rate() * dt;
         let (strain0, offset0) = (self.header.strain, self.header.le_offset);
-        let offset1 = advance_offset(offset0, dstrain);
-        let (bx0, bx1) = (self.box_at(offset0), self.box_at(offset1));
+        let (bx0, bx1) = (self.box_at(offset0), self.box_after(dt));
         let mut rec = Recorder {
             ij: core::mem::take(&mut self.contact_ij),
             g: core::mem::take(&mut self.contact_g),
@@ -1317,7 +1361,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         hd.step += 1;
         hd.time += dt;
         hd.strain = strain0 + dstrain;
-        hd.le_offset = offset1;
+        (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
         Ok(())
     }
 
@@ -1335,12 +1379,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             return self.implicit_step(obs, first);
         }
         let dt = self.dt;
-        let dstrain = self.flow.shear_rate() * dt;
+        let dstrain = self.flow.strain_rate() * dt;
         let strain0 = self.header.strain;
         let strain1 = strain0 + dstrain;
-        let offset1 = advance_offset(self.header.le_offset, dstrain);
         let bx0 = self.box_at(self.header.le_offset);
-        let bx1 = self.box_at(offset1);
+        let bx1 = self.box_after(dt);
         self.evaluate(&bx0, strain0, obs)?;
         if O::ACTIVE {
             first.record(self.w);
@@ -1400,7 +1443,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         hd.step += 1;
         hd.time += dt;
         hd.strain = strain1;
-        hd.le_offset = offset1;
+        (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
         Ok(())
     }
 }

@@ -3,6 +3,7 @@
 
 use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
 use shearsim_core::distributions::ContactAngles;
+use shearsim_core::dynamics::HostFlow;
 use shearsim_core::init;
 use shearsim_core::observe::{NoObserver, Sample};
 use shearsim_core::sim::{
@@ -142,7 +143,33 @@ impl Buffers {
         let range = max_reach(scene) + scene.neighbours.skin;
         // Cells: at most (L / range)^2 (height range, width 1.5 range under shear, range without).
         let per_side = (l / range).floor().max(1.0) as usize;
-        let max_cells = per_side * per_side;
+        let mut max_cells = per_side * per_side;
+        let mut header = Header::new_2d(n, l, p.alpha, scene.run.seed);
+        if scene.deforming() {
+            // Pure shear: an L_x x L_y box of the same area, L_y / L_x = aspect at the start; at
+            // most area / range^2 cells whatever its shape. Both sides must hold twice the list
+            // range from the start to the end of the run.
+            let area = l * l;
+            header.lx = (area / scene.flow.aspect()).sqrt();
+            header.ly = area / header.lx;
+            max_cells = ((area / (range * range)).floor() as usize).max(1);
+            let end = scene.total_steps() as f64 * scene.run.dt * scene.gdot();
+            let lx_end = header.lx * (0.5 * end).exp();
+            for (side, length) in [
+                ("L_x at the start", header.lx),
+                ("L_y at the start", header.ly),
+                ("L_x at the end", lx_end),
+                ("L_y at the end", area / lx_end),
+            ] {
+                if length < 2.0 * range {
+                    let _ = side;
+                    return Err(Error::BoxTooSmall {
+                        length,
+                        need: 2.0 * range,
+                    });
+                }
+            }
+        }
         // Half-list pairs per particle: the number density times half the disk of the list
         // range, with a margin for density fluctuations (overridable in the scene).
         let pairs = match scene.neighbours.pairs_per_particle {
@@ -172,7 +199,7 @@ impl Buffers {
             cols.diameter.copy_from_slice(&diameters);
         }
         Ok(Buffers {
-            header: Header::new_2d(n, l, p.alpha, scene.run.seed),
+            header,
             arena,
             scratch: vec![0.0; layout.scratch],
             lists: vec![0; layout.lists],
@@ -214,9 +241,12 @@ pub fn with_engine<R>(
     start: Start,
     f: impl FnOnce(&mut dyn Engine) -> R,
 ) -> Result<R, Error> {
+    let host = scene.host_flow();
+    let lees_edwards = host.gxx == 0.0;
     let params = Params {
         dt: scene.run.dt,
-        gdot: scene.gdot(),
+        // Lees-Edwards shear rate (0 in pure shear, whose flow is set below).
+        gdot: if lees_edwards { scene.gdot() } else { 0.0 },
         skin: scene.neighbours.skin,
         cell_size: scene.neighbours.cell_size,
     };
@@ -230,7 +260,7 @@ pub fn with_engine<R>(
         bufs: &mut Buffers,
         kernel: K,
         params: &Params,
-        max_overlap: Option<f64>,
+        (max_overlap, flow): (Option<f64>, Option<HostFlow>),
         adaptive: (f64, f64),
         start: Start,
         f: impl FnOnce(&mut dyn Engine) -> R,
@@ -247,6 +277,9 @@ pub fn with_engine<R>(
         if let Some(m) = max_overlap {
             sim.set_overlap_limit(m)?;
         }
+        if let Some(g) = flow {
+            sim.set_flow(g)?;
+        }
         if S::ADAPTIVE {
             sim.set_adaptive(adaptive.0, adaptive.1)?;
         }
@@ -257,7 +290,8 @@ pub fn with_engine<R>(
         Ok(f(&mut sim))
     }
     let rods = Spherocylinder::new(alpha);
-    let (p, m, a) = (&params, max_overlap, adaptive);
+    let flow = (!lees_edwards).then_some(host);
+    let (p, m, a) = (&params, (max_overlap, flow), adaptive);
     match (alpha == 0.0, scene.run.integrator) {
         (true, Integrator::Euler) => go::<Disk, Euler, R>(bufs, Disk, p, m, a, start, f),
         (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, p, m, a, start, f),

@@ -137,9 +137,26 @@ pub enum Composition {
 #[serde(deny_unknown_fields)]
 pub struct Flow {
     pub kind: FlowKind,
-    /// Strain rate gdot (simple shear), >= 0. Ignored for `none`.
+    /// Strain rate gdot (simple and pure shear), > 0. Ignored for `none` and `general`.
     #[serde(default)]
     pub rate: f64,
+    /// Pure shear: the box's initial aspect ratio L_y / L_x (default 8, as in the paper; the
+    /// default run ends at its inverse, strain 2 ln(aspect)). Other deforming flows start square.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub aspect: Option<f64>,
+    /// General: the velocity gradient G = [[G_xx, G_xy], [G_yx, G_yy]], traceless.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gradient: Option<[[f64; 2]; 2]>,
+}
+
+impl Flow {
+    /// The box's initial L_y / L_x: for pure shear the scene's (default 8), else 1.
+    pub fn aspect(&self) -> f64 {
+        match self.kind {
+            FlowKind::PureShear => self.aspect.unwrap_or(8.0),
+            _ => 1.0,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
@@ -147,6 +164,11 @@ pub struct Flow {
 pub enum FlowKind {
     /// Lees-Edwards simple shear, v = gdot y x.
     SimpleShear,
+    /// Pure shear, v = (gdot/2)(x, -y), in a box that deforms with the flow (area constant).
+    PureShear,
+    /// A traceless velocity gradient `flow.gradient`; simple and pure shear are its special
+    /// cases (G_xy only, or G_xx = -G_yy only), the ones with boundaries here.
+    General,
     /// No flow: relaxation of a packing in a fixed periodic box.
     None,
 }
@@ -315,9 +337,33 @@ impl Scene {
     /// The shear rate driving the box (0 without flow).
     pub fn gdot(&self) -> f64 {
         match self.flow.kind {
-            FlowKind::SimpleShear => self.flow.rate,
+            FlowKind::SimpleShear | FlowKind::PureShear => self.flow.rate,
+            FlowKind::General => self.host_flow().strain_rate(),
             FlowKind::None => 0.0,
         }
+    }
+
+    /// The host velocity gradient of the scene's flow.
+    pub fn host_flow(&self) -> shearsim_core::dynamics::HostFlow {
+        use shearsim_core::dynamics::HostFlow;
+        match self.flow.kind {
+            FlowKind::SimpleShear => HostFlow::simple_shear(self.flow.rate),
+            FlowKind::PureShear => HostFlow::pure_shear(self.flow.rate),
+            FlowKind::General => {
+                let g = self.flow.gradient.unwrap_or([[0.0; 2]; 2]);
+                HostFlow {
+                    gxx: g[0][0],
+                    gxy: g[0][1],
+                    gyx: g[1][0],
+                }
+            }
+            FlowKind::None => HostFlow::simple_shear(0.0),
+        }
+    }
+
+    /// Whether the box deforms with the flow (pure shear).
+    pub fn deforming(&self) -> bool {
+        self.gdot() > 0.0 && self.host_flow().gxx != 0.0
     }
 
     fn strain_per_step(&self) -> f64 {
@@ -341,8 +387,16 @@ impl Scene {
         match (self.run.steps, self.run.strain) {
             (Some(s), _) => s,
             (None, Some(g)) => self.steps_for_strain(g),
+            (None, None) if self.flow.kind == FlowKind::PureShear => {
+                self.steps_for_strain(self.pure_shear_strain())
+            }
             (None, None) => 0,
         }
+    }
+
+    /// Pure shear's default run: from L_y/L_x = aspect to its inverse, strain 2 ln(aspect).
+    pub fn pure_shear_strain(&self) -> f64 {
+        2.0 * self.flow.aspect().ln()
     }
 
     /// The first step whose sample enters the run averages.
@@ -421,7 +475,66 @@ impl Scene {
                     ));
                 }
             }
+            FlowKind::PureShear => {
+                if !(self.flow.rate > 0.0 && self.flow.rate.is_finite()) {
+                    return Err(bad(
+                        "flow.rate",
+                        self.flow.rate,
+                        "a finite value > 0 for pure_shear",
+                    ));
+                }
+                let a = self.flow.aspect();
+                if !(a > 0.0 && a.is_finite()) {
+                    return Err(bad("flow.aspect", a, "a finite L_y / L_x > 0 (default 8)"));
+                }
+            }
+            FlowKind::General => {
+                let Some(g) = self.flow.gradient else {
+                    return Err(SceneError(
+                        "scene field flow.gradient is required for kind = \"general\": \
+                         [[G_xx, G_xy], [G_yx, G_yy]]"
+                            .into(),
+                    ));
+                };
+                let scale = g.iter().flatten().fold(0.0f64, |m, v| m.max(v.abs()));
+                if !g.iter().flatten().all(|v| v.is_finite()) || scale == 0.0 {
+                    return Err(SceneError(
+                        "scene field flow.gradient must be finite and not all zero (use kind = \"none\" for no flow)".into(),
+                    ));
+                }
+                if (g[0][0] + g[1][1]).abs() > 1e-12 * scale {
+                    return Err(SceneError(format!(
+                        "scene field flow.gradient has trace {}: the host flow must be \
+                         incompressible (G_yy = -G_xx)",
+                        g[0][0] + g[1][1]
+                    )));
+                }
+                if !self.host_flow().has_boundaries() {
+                    return Err(SceneError(
+                        "scene field flow.gradient: periodic boundaries exist here for simple \
+                         shear (only G_xy) and pure shear (only G_xx = -G_yy); allowed \
+                         [[0, gdot], [0, 0]] or [[gdot/2, 0], [0, -gdot/2]]"
+                            .into(),
+                    ));
+                }
+            }
             FlowKind::None => {}
+        }
+        if self.flow.kind != FlowKind::PureShear && self.flow.aspect.is_some() {
+            return Err(SceneError(
+                "scene field flow.aspect is only for kind = \"pure_shear\"".into(),
+            ));
+        }
+        if self.flow.kind != FlowKind::General && self.flow.gradient.is_some() {
+            return Err(SceneError(
+                "scene field flow.gradient is only for kind = \"general\"".into(),
+            ));
+        }
+        if self.observe.correlation && self.deforming() {
+            return Err(SceneError(
+                "scene field observe.correlation needs a fixed box height: not with pure shear"
+                    .into(),
+            ));
         }
         let r = &self.run;
         if !(r.dt > 0.0 && r.dt.is_finite()) {
@@ -477,9 +590,12 @@ impl Scene {
                     "scene fields run.strain and run.steps exclude each other: give one".into(),
                 ))
             }
+            (None, None) if self.flow.kind == FlowKind::PureShear && self.flow.aspect() > 1.0 => {}
             (None, None) => {
                 return Err(SceneError(
-                    "scene needs the run length: run.strain (sheared) or run.steps".into(),
+                    "scene needs the run length: run.strain (sheared) or run.steps (pure shear \
+                     with flow.aspect > 1 defaults to strain 2 ln(aspect))"
+                        .into(),
                 ))
             }
             (Some(g), None) => {

@@ -111,12 +111,15 @@ fn apply(scene: &mut Scene, key: &str, v: &toml::Value) -> Result<(), String> {
         "dt" => scene.run.dt = as_f64(key, v)?,
         "seed" => scene.run.seed = as_u64(key, v)?,
         "flow" => {
+            // The aspect ratio belongs to pure shear only.
+            scene.flow.aspect = None;
             scene.flow.kind = match v.as_str() {
                 Some("simple_shear") => FlowKind::SimpleShear,
+                Some("pure_shear") => FlowKind::PureShear,
                 Some("none") => FlowKind::None,
                 _ => {
                     return Err(format!(
-                        "sweep: flow = {v}: allowed \"simple_shear\", \"none\""
+                        "sweep: flow = {v}: allowed \"simple_shear\", \"pure_shear\", \"none\""
                     ))
                 }
             }
