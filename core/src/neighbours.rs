@@ -172,9 +172,32 @@ impl<'a> NeighbourList<'a> {
     }
 
     /// Whether the list must be rebuilt before forces are computed at these positions.
-    pub fn needs_rebuild(&self, cols: &Columns<'_>, bx: &LeesEdwards, strain: f64) -> bool {
+    /// `bound` is an upper bound of every particle's non-affine displacement since the build
+    /// (infinity when unknown): when even that bound keeps every unlisted pair apart, the exact
+    /// check over all particles is skipped. It never changes the answer, only its cost.
+    pub fn needs_rebuild(
+        &self,
+        cols: &Columns<'_>,
+        bx: &LeesEdwards,
+        strain: f64,
+        bound: f64,
+    ) -> bool {
         if !self.valid {
             return true;
+        }
+        // The deviation from the affinely advected reference grows by at most the flow's
+        // gradient times the displacement: m <= bound (1 + |dg|).
+        let dg = (strain - self.strain0).abs();
+        let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
+        let m = bound * (1.0 + dg + (fx - 1.0).abs() + (fy - 1.0).abs());
+        let safe = if self.settings.deforming {
+            let smin = if fx < fy { fx } else { fy };
+            2.0 * m + (self.reach_max + self.settings.skin) * (1.0 - smin) < self.settings.skin
+        } else {
+            2.0 * m * (1.0 + dg) + dg * self.reach_max < self.settings.skin
+        };
+        if safe {
+            return false;
         }
         if self.settings.deforming {
             return self.needs_rebuild_deformed(cols, bx);

@@ -214,6 +214,16 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     time_limit: f64,
     /// Largest displacement relative to the host flow allowed in one step (the skin).
     max_step_displacement: f64,
+    /// An upper bound of every particle's non-affine displacement since the list's last build
+    /// (sums of step lengths times the largest stage speed), so that most steps skip the list's
+    /// exact check. It changes no result: the check's answer is the same.
+    drift: f64,
+    /// The largest non-affine speed of the stages evaluated so far in the current step.
+    stage_speed: f64,
+    /// The current step's length (the attempt's, for adaptive schemes).
+    step_dt: f64,
+    /// Whether the list was built during the current step.
+    built_in_step: bool,
     _scheme: PhantomData<S>,
 }
 
@@ -296,6 +306,13 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             if have != need {
                 return Err(Error::BufferLength { which, have, need });
             }
+        }
+        if !K::TORQUES && header.alpha != 0.0 {
+            return Err(Error::InvalidParameter {
+                name: "alpha",
+                value: header.alpha,
+                allowed: "0 for a kernel without torques (disks)",
+            });
         }
         let cols = ColumnsMut::split(arena, n)?;
         let mut dmax: f64 = 0.0;
@@ -388,6 +405,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             dt_max: 10.0 * params.dt,
             time_limit: f64::INFINITY,
             max_step_displacement: params.skin,
+            drift: 0.0,
+            stage_speed: 0.0,
+            step_dt: params.dt,
+            built_in_step: false,
             _scheme: PhantomData,
         })
     }
@@ -766,9 +787,14 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let kernel = self.kernel;
         {
             let cols = self.cols.view();
-            if self.list.needs_rebuild(&cols, bx, strain) {
+            // The positions of this stage are at most 2 dt (largest stage speed so far in this
+            // step) from where the step began (stage positions go back and forth within a step).
+            let bound = self.drift + 2.0 * self.step_dt * self.stage_speed;
+            if self.list.needs_rebuild(&cols, bx, strain, bound) {
                 self.list
                     .build(&cols, bx, strain, |a, b| kernel.reach(a, b))?;
+                self.drift = 0.0;
+                self.built_in_step = true;
             }
         }
         let n = self.n();
@@ -782,7 +808,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
         fx.fill(0.0);
         fy.fill(0.0);
-        tau.fill(0.0);
+        if K::TORQUES {
+            // Without torques the column is only written (with the host rotation) afterwards.
+            tau.fill(0.0);
+        }
         let (row_start, nbrs) = self.list.rows();
         for i in 0..n {
             let (xi, yi, di) = (x[i], y[i], dia[i]);
@@ -863,6 +892,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (flow, host) = (&self.flow, &self.host);
         let mut check = 0.0;
         let (mut fastest, mut speed2) = (0, 0.0);
+        // Kernels without torques are disks (beta = 0): the host rotation does not depend on the
+        // orientation, and this is the same number the formula gives for every particle.
+        let w_disk = host.omega(flow, 1.0, 0.0);
         for i in 0..n {
             let (hx, hy) = flow.velocity(x[i], y[i]);
             let (ex, ey) = (fx[i] * self.mob_t[i], fy[i] * self.mob_t[i]);
@@ -872,11 +904,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             if e2 > speed2 {
                 (fastest, speed2) = (i, e2);
             }
-            let wh = host.omega(flow, ux[i], uy[i]);
             tau[i] = if K::TORQUES {
-                wh + tau[i] * self.mob_r[i]
+                host.omega(flow, ux[i], uy[i]) + tau[i] * self.mob_r[i]
             } else {
-                wh
+                w_disk
             };
             check += fx[i] + fy[i] + tau[i];
         }
@@ -885,7 +916,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         }
         // The stability guard: no stage of a step may move a particle by more than the skin
         // relative to the host flow (a stage moves it by at most dt times this velocity).
-        let displacement = self.dt * libm::sqrt(speed2);
+        let speed = libm::sqrt(speed2);
+        if speed > self.stage_speed {
+            self.stage_speed = speed;
+        }
+        let displacement = self.dt * speed;
         if displacement > self.max_step_displacement {
             return Err(Error::Unstable {
                 step: self.header.step,
@@ -1124,6 +1159,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let clamped = room > 0.0 && room < h;
             let h_step = if clamped { room } else { h };
             self.dt = h_step;
+            self.step_dt = h_step;
             let outcome = self.bs23_attempt(h_step, strain0);
             let shrink = match outcome {
                 Ok(e) if e <= 1.0 => {
@@ -1250,6 +1286,15 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         hd.time += h;
         hd.strain += gdot * h;
         (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
+        self.add_step_drift();
+    }
+
+    /// After a step: every particle moved by at most the step length times the largest stage
+    /// speed (a weighted mean of stage velocities with positive weights), twice that from a
+    /// list built inside the step.
+    fn add_step_drift(&mut self) {
+        let f = if self.built_in_step { 2.0 } else { 1.0 };
+        self.drift += f * self.step_dt * self.stage_speed;
     }
 
     /// One linearly implicit Euler step (see [`crate::implicit`]): forces and the contacts'
@@ -1362,6 +1407,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         hd.time += dt;
         hd.strain = strain0 + dstrain;
         (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
+        // The only evaluation was at the start: the solved displacement is the whole move.
+        self.drift += displacement;
         Ok(())
     }
 
@@ -1372,6 +1419,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         obs: &mut O,
         first: &mut FirstStage<'_>,
     ) -> Result<(), Error> {
+        (self.stage_speed, self.built_in_step, self.step_dt) = (0.0, false, self.dt);
         if S::ADAPTIVE {
             return self.bs23_step(obs, first);
         }
@@ -1444,6 +1492,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         hd.time += dt;
         hd.strain = strain1;
         (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
+        self.add_step_drift();
         Ok(())
     }
 }
