@@ -315,3 +315,38 @@ fn a_file_system_too_small_for_the_run_is_refused_before_it_starts() {
         files_in(&dir.join("q"))
     );
 }
+
+/// `shearsim bench` prints one row per standard workload (what it measures is speed, so nothing
+/// here asserts a number beyond its being a positive rate).
+#[test]
+fn bench_prints_the_standard_table() {
+    let out = Command::new(shearsim_bin("dev"))
+        .args([
+            "bench",
+            "--sizes",
+            "256",
+            "--seconds",
+            "0.01",
+            "--repeats",
+            "1",
+            "--warmup",
+            "10",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    let rows: Vec<&str> = text.lines().filter(|l| l.starts_with("| ")).collect();
+    // Header and four workloads.
+    assert_eq!(rows.len(), 5, "{text}");
+    for r in &rows[1..] {
+        let rate: f64 = r.split('|').nth(5).unwrap().trim().parse().unwrap();
+        assert!(rate > 0.0, "{r}");
+    }
+    let bad = Command::new(shearsim_bin("dev"))
+        .args(["bench", "--repeats", "0"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--repeats"));
+}

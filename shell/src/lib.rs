@@ -3,6 +3,7 @@
 //! The binary (`src/main.rs`) is a thin clap front end over this library.
 
 pub mod analyze;
+pub mod bench;
 pub mod checkpoint;
 pub mod converge;
 pub mod distributions;

@@ -53,6 +53,9 @@ enum Command {
     /// block-averaged means, from a trace after its transient; writes analysis.md/.json,
     /// spectrum.csv and spectrum.svg.
     Analyze(AnalyzeArgs),
+    /// Time the standard workloads (disks, alpha = 0.001 and alpha = 1 at N = 1024, then disks
+    /// over N) and print ns per particle-step, particle-steps/s and memory per particle.
+    Bench(BenchArgs),
     /// Run every combination of a sweep file's values (in parallel, restartable: finished points
     /// are skipped, interrupted ones resumed), then write table.csv and the standard plots.
     Sweep(SweepArgs),
@@ -97,6 +100,26 @@ struct ConvergeArgs {
     /// Output directory [default: runs/<scene name>-converge].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct BenchArgs {
+    /// Particle numbers of the disk scaling rows, comma separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "256,4096,16384,65536,262144"
+    )]
+    sizes: Vec<usize>,
+    /// Seconds per timed stretch.
+    #[arg(long, default_value_t = 1.0)]
+    seconds: f64,
+    /// Timed stretches per workload (the table shows the median).
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// Steps from the random start before timing.
+    #[arg(long, default_value_t = 2000)]
+    warmup: u64,
 }
 
 #[derive(clap::Args)]
@@ -407,6 +430,30 @@ fn parse_integrators(names: &[String]) -> Result<Vec<shearsim::scene::Integrator
         .collect()
 }
 
+fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
+    use shearsim::bench::{measure, standard, table};
+    if !(a.seconds > 0.0 && a.seconds.is_finite()) || a.repeats == 0 {
+        return Err("--seconds must be > 0 and --repeats >= 1".into());
+    }
+    println!(
+        "shearsim {} ({}), release build: {}",
+        env!("CARGO_PKG_VERSION"),
+        env!("SHEARSIM_TARGET"),
+        !cfg!(debug_assertions)
+    );
+    let mut rows = Vec::new();
+    for w in standard(&a.sizes) {
+        let r = measure(&w, a.warmup, a.seconds, a.repeats)?;
+        eprintln!(
+            "{}: {:.1} ns per particle-step",
+            r.name, r.ns_per_particle_step
+        );
+        rows.push(r);
+    }
+    print!("{}", table(&rows, a.repeats));
+    Ok(ExitCode::SUCCESS)
+}
+
 fn run_analyze(a: AnalyzeArgs) -> Result<ExitCode, String> {
     let fit = match a.fit.as_deref() {
         None => None,
@@ -553,6 +600,7 @@ fn run_tool(c: Command) -> Result<ExitCode, String> {
         Command::StabilityMap(a) => run_stability(a),
         Command::Sweep(a) => run_sweep(a),
         Command::Analyze(a) => run_analyze(a),
+        Command::Bench(a) => run_bench(a),
         Command::Inspect { trace } => {
             print!("{}", shearsim::inspect::inspect(&trace)?);
             Ok(ExitCode::SUCCESS)
