@@ -10,12 +10,24 @@
 /// Rotates (ux, uy) counter-clockwise by `phi` radians.
 #[inline(always)]
 pub fn rotate(ux: f64, uy: f64, phi: f64) -> (f64, f64) {
+    let (c, s) = rotation_factors(phi);
+    apply_rotation(ux, uy, c, s)
+}
+
+/// The cosine and sine of the Pade rotation by `phi` (what [`rotate`] uses).
+#[inline(always)]
+pub fn rotation_factors(phi: f64) -> (f64, f64) {
     let phi2 = phi * phi;
     let pr = 1.0 - phi2 * (1.0 / 10.0);
     let pi = phi * (0.5 - phi2 * (1.0 / 120.0));
     let m = pr * pr + pi * pi;
-    let c = (pr * pr - pi * pi) / m;
-    let s = (2.0 * pr * pi) / m;
+    ((pr * pr - pi * pi) / m, (2.0 * pr * pi) / m)
+}
+
+/// Rotates (ux, uy) by the factors of [`rotation_factors`] and renormalises: [`rotate`] when
+/// many vectors turn by the same angle (the same bits, the factors computed once).
+#[inline(always)]
+pub fn apply_rotation(ux: f64, uy: f64, c: f64, s: f64) -> (f64, f64) {
     let rx = c * ux - s * uy;
     let ry = s * ux + c * uy;
     let norm = libm::sqrt(rx * rx + ry * ry);

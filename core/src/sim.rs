@@ -19,7 +19,7 @@ use crate::neighbours::{ListSettings, NeighbourList};
 use crate::observe::{
     ContactStats, Nematic, NoObserver, Pair, PairObserver, Sample, CROSSING_FRACTION,
 };
-use crate::rotation::rotate;
+use crate::rotation::{apply_rotation, rotate, rotation_factors};
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
 
@@ -1439,12 +1439,22 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let n = self.n();
         if S::STAGES == 1 {
             let c = &mut self.cols;
+            // Without torques every particle turns by the same angle (the host rotation of
+            // disks): the rotation's factors are the same numbers for all, computed once.
+            let shared = if K::TORQUES || n == 0 {
+                None
+            } else {
+                Some(rotation_factors(dt * self.w[0]))
+            };
             for i in 0..n {
                 let w = self.w[i];
                 let (x, y) = bx1.wrap(c.x[i] + dt * self.vx[i], c.y[i] + dt * self.vy[i]);
                 c.x[i] = x;
                 c.y[i] = y;
-                let (ux, uy) = rotate(c.ux[i], c.uy[i], dt * w);
+                let (ux, uy) = match shared {
+                    Some((cs, sn)) => apply_rotation(c.ux[i], c.uy[i], cs, sn),
+                    None => rotate(c.ux[i], c.uy[i], dt * w),
+                };
                 c.ux[i] = ux;
                 c.uy[i] = uy;
                 c.angle[i] += dt * w;
@@ -1473,6 +1483,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let h = 0.5 * dt;
             let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &self.saved;
             let c = &mut self.cols;
+            let shared = if K::TORQUES || n == 0 {
+                None
+            } else {
+                Some(rotation_factors(h * (w0[0] + self.w[0])))
+            };
             for i in 0..n {
                 let w = w0[i] + self.w[i];
                 let (x, y) = bx1.wrap(
@@ -1481,7 +1496,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 );
                 c.x[i] = x;
                 c.y[i] = y;
-                let (ux, uy) = rotate(uxs[i], uys[i], h * w);
+                let (ux, uy) = match shared {
+                    Some((cs, sn)) => apply_rotation(uxs[i], uys[i], cs, sn),
+                    None => rotate(uxs[i], uys[i], h * w),
+                };
                 c.ux[i] = ux;
                 c.uy[i] = uy;
                 c.angle[i] += h * w;
