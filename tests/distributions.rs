@@ -92,9 +92,8 @@ fn contact_angles_of_rods_integrate_to_one_over_the_surface() {
     let frac = surface_fractions(1.0, 24);
     let integral: f64 = bins.iter().zip(&frac).map(|(b, f)| b.1 * f).sum();
     assert!((integral - 1.0).abs() < 1e-12, "integral {integral}");
-    // The same normalisation, computed directly from the core's counters, agrees.
-    let mut rows = vec![0u64; count_words(24)];
-    rows.iter_mut().for_each(|w| *w = 0);
+    // Counters that saw no contact give no density (not a division by zero passed off as one).
+    let rows = vec![0u64; count_words(24)];
     let a = shearsim_core::distributions::ContactAngles::new(rows, 24).unwrap();
     let empty = contact_angle_bins(&a, 1.0);
     assert!(

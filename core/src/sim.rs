@@ -993,11 +993,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (nematic, angle_sum, head) = self.pre_sample();
         let bx = self.box_at(self.header.le_offset);
         // Not a step: the displacement guard (dt times the speed) does not apply.
-        let dt = self.dt;
-        self.dt = 0.0;
-        let result = self.evaluate(&bx, self.header.strain, &mut stats);
-        self.dt = dt;
-        result?;
+        self.evaluate_unguarded(&bx, self.header.strain, &mut stats)?;
         let mut wsum = 0.0;
         for &w in self.w.iter() {
             wsum += w;
@@ -1270,7 +1266,6 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// Completes an accepted attempt: wraps q', accumulates the angles, advances the clock.
     fn bs23_accept(&mut self, h: f64) {
         let n = self.n();
-        let gdot = self.flow.strain_rate();
         let bx1 = self.box_after(h);
         let sv = &self.saved;
         let cols = &mut self.cols;
@@ -1281,12 +1276,33 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let w = (2.0 / 9.0) * sv[6][i] + (1.0 / 3.0) * sv[9][i] + (4.0 / 9.0) * sv[12][i];
             cols.angle[i] += h * w;
         }
+        self.advance_clock(h, &bx1);
+        self.add_step_drift();
+    }
+
+    /// Ends a step of length `dt` whose box at the end is `bx1`: step, time, strain, box.
+    fn advance_clock(&mut self, dt: f64, bx1: &LeesEdwards) {
+        let rate = self.flow.strain_rate();
         let hd = &mut *self.header;
         hd.step += 1;
-        hd.time += h;
-        hd.strain += gdot * h;
+        hd.time += dt;
+        hd.strain += rate * dt;
         (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
-        self.add_step_drift();
+    }
+
+    /// [`Sim::evaluate`] without the step-displacement guard (a configuration that is not a
+    /// stage of an explicit step: a sample, or the start of an implicit step).
+    fn evaluate_unguarded<O: PairObserver>(
+        &mut self,
+        bx: &LeesEdwards,
+        strain: f64,
+        obs: &mut O,
+    ) -> Result<(), Error> {
+        let dt = self.dt;
+        self.dt = 0.0;
+        let result = self.evaluate(bx, strain, obs);
+        self.dt = dt;
+        result
     }
 
     /// After a step: every particle moved by at most the step length times the largest stage
@@ -1307,7 +1323,6 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         first: &mut FirstStage<'_>,
     ) -> Result<(), Error> {
         let dt = self.dt;
-        let dstrain = self.flow.strain_rate() * dt;
         let (strain0, offset0) = (self.header.strain, self.header.le_offset);
         let (bx0, bx1) = (self.box_at(offset0), self.box_after(dt));
         let mut rec = Recorder {
@@ -1320,9 +1335,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         };
         // The explicit guard (dt times the speed) does not bound an implicit step; the solved
         // displacement is checked below instead.
-        self.dt = 0.0;
-        let result = self.evaluate(&bx0, strain0, &mut Both(obs, &mut rec));
-        self.dt = dt;
+        let result = self.evaluate_unguarded(&bx0, strain0, &mut Both(obs, &mut rec));
         let (count, overflow) = (rec.count, rec.overflow);
         self.contact_ij = rec.ij;
         self.contact_g = rec.g;
@@ -1402,11 +1415,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             c.uy[i] = uy;
             c.angle[i] += y.t[i];
         }
-        let hd = &mut *self.header;
-        hd.step += 1;
-        hd.time += dt;
-        hd.strain = strain0 + dstrain;
-        (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
+        self.advance_clock(dt, &bx1);
         // The only evaluation was at the start: the solved displacement is the whole move.
         self.drift += displacement;
         Ok(())
@@ -1505,11 +1514,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 c.angle[i] += h * w;
             }
         }
-        let hd = &mut *self.header;
-        hd.step += 1;
-        hd.time += dt;
-        hd.strain = strain1;
-        (hd.le_offset, hd.lx, hd.ly) = (bx1.offset, bx1.lx, bx1.ly);
+        self.advance_clock(dt, &bx1);
         self.add_step_drift();
         Ok(())
     }
