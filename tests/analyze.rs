@@ -20,6 +20,7 @@ fn run(dir: &std::path::Path, flow: &str) -> std::path::PathBuf {
             force: true,
             trace: true,
             progress: false,
+            threads: Default::default(),
         },
     )
     .unwrap();

@@ -37,6 +37,7 @@ fn opts(out: &Path) -> RunOptions {
         force: false,
         trace: true,
         progress: false,
+        threads: Default::default(),
     }
 }
 

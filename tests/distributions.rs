@@ -30,6 +30,7 @@ fn opts(out: &std::path::Path) -> RunOptions {
         force: true,
         trace: true,
         progress: false,
+        threads: Default::default(),
     }
 }
 

@@ -43,6 +43,7 @@ fn recorded(dir: &Path, seed: u64) -> std::path::PathBuf {
             force: false,
             trace: true,
             progress: false,
+            threads: Default::default(),
         },
     )
     .unwrap();
@@ -236,6 +237,7 @@ fn dump_writes_the_state_at_a_step_as_a_resumable_checkpoint_and_csv() {
             force: false,
             trace: true,
             progress: false,
+            threads: Default::default(),
         },
     )
     .unwrap();

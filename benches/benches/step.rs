@@ -1,17 +1,116 @@
-//! One full step per scene kind and the pair kernels, reported per particle-step.
+//! One full step per scene kind, the pair kernels, the neighbour-list rebuild, the observers and
+//! the threaded pair loop, reported per particle-step (or per pair).
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use glam::DVec2;
 use shearsim::engine::{with_engine, Buffers, Start};
 use shearsim::scene::Scene;
+use shearsim::threads::Threads;
 use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
+use shearsim_core::distributions::{count_words, ContactAngles};
+use shearsim_core::lees_edwards::LeesEdwards;
+use shearsim_core::neighbours::{ListSettings, NeighbourList};
+use shearsim_core::state::Columns;
 
 fn scene(alpha: f64, integrator: &str) -> Scene {
+    scene_n(1024, alpha, integrator)
+}
+
+fn scene_n(n: usize, alpha: f64, integrator: &str) -> Scene {
     Scene::from_toml(&format!(
-        "[particles]\nn = 1024\nalpha = {alpha}\nphi = 0.84\n[flow]\nkind = \"simple_shear\"\nrate = 1e-4\n\
+        "[particles]\nn = {n}\nalpha = {alpha}\nphi = 0.84\n[flow]\nkind = \"simple_shear\"\nrate = 1e-4\n\
          [run]\nseed = 1\nsteps = 1000000\nintegrator = \"{integrator}\"\n"
     ))
     .unwrap()
+}
+
+/// The neighbour-list build (cells and the sorted half list) of a sheared disk packing.
+fn rebuild(c: &mut Criterion) {
+    let mut g = c.benchmark_group("neighbour_rebuild");
+    for n in [1024usize, 16384] {
+        let s = scene_n(n, 0.0, "euler");
+        let mut bufs = Buffers::for_scene(&s).unwrap();
+        let (l, strain) = with_engine(&s, &mut bufs, Start::Fresh, |e| {
+            e.steps(500).unwrap();
+            (e.header().lx, e.header().strain)
+        })
+        .unwrap();
+        let cols = Columns::split(&bufs.arena, n).unwrap();
+        let cells = bufs.layout.max_cells;
+        let (mut x0, mut y0) = (vec![0.0; n], vec![0.0; n]);
+        let (mut starts, mut members, mut rows) = (vec![0; cells + 1], vec![0; n], vec![0; n + 1]);
+        let mut nbrs = vec![0; bufs.layout.neighbour_capacity];
+        let settings = ListSettings {
+            skin: s.neighbours.skin,
+            min_cell: 0.0,
+            shear_factor: 1.5,
+            deforming: false,
+        };
+        let mut list = NeighbourList::new(
+            &mut x0,
+            &mut y0,
+            &mut starts,
+            &mut members,
+            &mut rows,
+            &mut nbrs,
+            settings,
+            1.4,
+        )
+        .unwrap();
+        let bx = LeesEdwards::new(l, bufs.header.le_offset);
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(format!("disks_n{n}"), |b| {
+            b.iter(|| {
+                list.build(&cols, &bx, strain, |a, b| Disk.reach(a, b))
+                    .unwrap()
+            })
+        });
+    }
+    g.finish();
+}
+
+/// An observed step (the sample's contact statistics, with and without contact angles) against
+/// an unobserved one: the observers' cost is the difference.
+fn observers(c: &mut Criterion) {
+    let mut g = c.benchmark_group("observers_n1024_rods0.001");
+    g.throughput(Throughput::Elements(1024));
+    let s = scene(0.001, "heun");
+    let mut bufs = Buffers::for_scene(&s).unwrap();
+    let mut angles = ContactAngles::new(vec![0u64; count_words(36)], 36).unwrap();
+    let mut omega = vec![0.0; 1024];
+    with_engine(&s, &mut bufs, Start::Fresh, |e| {
+        e.steps(2000).unwrap();
+        g.bench_function("step_unobserved", |b| b.iter(|| e.step().unwrap()));
+        g.bench_function("step_observed_sample", |b| {
+            b.iter(|| e.step_observed().unwrap())
+        });
+        g.bench_function("step_observed_contact_angles_omega", |b| {
+            b.iter(|| {
+                e.step_observed_with(Some(&mut angles), Some(&mut omega))
+                    .unwrap()
+            })
+        });
+    })
+    .unwrap();
+    g.finish();
+}
+
+/// The threaded pair loop at large N (the same bits on any thread count).
+fn threads(c: &mut Criterion) {
+    let mut g = c.benchmark_group("step_disks_euler_n65536");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(65536 * 10));
+    for t in [1usize, 2] {
+        let s = scene_n(65536, 0.0, "euler");
+        let mut bufs = Buffers::for_scene(&s).unwrap();
+        bufs.set_threads(Threads(t));
+        with_engine(&s, &mut bufs, Start::Fresh, |e| {
+            e.steps(200).unwrap();
+            g.bench_function(format!("threads_{t}"), |b| b.iter(|| e.steps(10).unwrap()));
+        })
+        .unwrap();
+    }
+    g.finish();
 }
 
 fn steps(c: &mut Criterion) {
@@ -19,6 +118,8 @@ fn steps(c: &mut Criterion) {
     g.throughput(Throughput::Elements(1024 * 100));
     for (name, alpha, integrator) in [
         ("disks_euler", 0.0, "euler"),
+        ("rods0.001_euler", 0.001, "euler"),
+        ("rods1_euler", 1.0, "euler"),
         ("rods0.001_heun", 0.001, "heun"),
         ("rods1_heun", 1.0, "heun"),
     ] {
@@ -69,5 +170,5 @@ fn kernels(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, steps, kernels);
+criterion_group!(benches, steps, kernels, rebuild, observers, threads);
 criterion_main!(benches);

@@ -50,7 +50,7 @@ impl Contact {
 }
 
 /// A pair interaction of the 2D engine. `dr` is the minimum-image vector from i to j.
-pub trait PairKernel: Copy {
+pub trait PairKernel: Copy + Sync {
     /// Whether contacts exert torques: false lets the dynamics skip the torque columns' use.
     const TORQUES: bool;
     /// Largest centre distance at which two particles of diameters `di`, `dj` can touch.

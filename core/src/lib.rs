@@ -6,7 +6,8 @@
 //! (`+ - * / sqrt`) in a canonical order, so a run is bit-for-bit reproducible across platforms,
 //! optimisation levels, neighbour-list settings and resumes (see DESIGN.md, determinism rules).
 #![no_std]
-#![forbid(unsafe_code)]
+// Only `lanes` (packed IEEE arithmetic through intrinsics) may use `unsafe`.
+#![deny(unsafe_code)]
 // Structure-of-arrays loops index several parallel columns by particle: an index reads best.
 #![allow(clippy::needless_range_loop)]
 
@@ -21,9 +22,11 @@ pub mod error;
 pub mod hash;
 pub mod implicit;
 pub mod init;
+pub mod lanes;
 pub mod lees_edwards;
 pub mod neighbours;
 pub mod observe;
+pub mod parallel;
 pub mod rotation;
 pub mod shape;
 pub mod sim;

@@ -241,15 +241,10 @@ impl<'a> NeighbourList<'a> {
         2.0 * m + (self.reach_max + skin) * (1.0 - smin) >= skin
     }
 
-    /// Builds the cell list and the half neighbour list for the positions in `cols`.
-    pub fn build<F: Fn(f64, f64) -> f64>(
-        &mut self,
-        cols: &Columns<'_>,
-        bx: &LeesEdwards,
-        strain: f64,
-        reach: F,
-    ) -> Result<(), Error> {
-        self.valid = false;
+    /// Sorts the particles into cells (counting sort, members in increasing index within each
+    /// cell): fills the cell starts and members, leaves each
+    /// particle's cell in `row_start`, and returns (cells along s, cells along y).
+    fn bin(&mut self, cols: &Columns<'_>, bx: &LeesEdwards) -> Result<(usize, usize), Error> {
         let n = cols.x.len();
         let (lx, ly) = (bx.lx, bx.ly);
         let range = self.range();
@@ -288,7 +283,6 @@ impl<'a> NeighbourList<'a> {
             let is = ((sc * ss) as usize).min(ncs - 1);
             iy * ncs + is
         };
-        // Counting sort of particles into cells, members in increasing index within each cell.
         // row_start temporarily holds each particle's cell.
         let starts = &mut self.cell_start[..ncells + 1];
         starts.fill(0);
@@ -309,7 +303,22 @@ impl<'a> NeighbourList<'a> {
             starts[c] = starts[c - 1];
         }
         starts[0] = 0;
+        Ok((ncs, ncy))
+    }
 
+    /// Builds the cell list and the half neighbour list for the positions in `cols`.
+    pub fn build<F: Fn(f64, f64) -> f64>(
+        &mut self,
+        cols: &Columns<'_>,
+        bx: &LeesEdwards,
+        strain: f64,
+        reach: F,
+    ) -> Result<(), Error> {
+        self.valid = false;
+        let n = cols.x.len();
+        let (lx, ly) = (bx.lx, bx.ly);
+        let (ncs, ncy) = self.bin(cols, bx)?;
+        let starts = &self.cell_start[..ncs * ncy + 1];
         let cap = self.nbrs.len();
         let skin = self.settings.skin;
         let mut count = 0usize;

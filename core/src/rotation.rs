@@ -7,6 +7,8 @@
 //! are used, so the result is bit-reproducible. The vector is renormalised after the rotation so
 //! that rounding cannot make |u| drift over 10^10 steps.
 
+use crate::lanes::F2;
+
 /// Rotates (ux, uy) counter-clockwise by `phi` radians.
 #[inline(always)]
 pub fn rotate(ux: f64, uy: f64, phi: f64) -> (f64, f64) {
@@ -34,9 +36,92 @@ pub fn apply_rotation(ux: f64, uy: f64, c: f64, s: f64) -> (f64, f64) {
     (rx / norm, ry / norm)
 }
 
+/// [`rotation_factors`] of two angles at once (the same bits in each lane).
+#[inline(always)]
+fn rotation_factors2(phi: F2) -> (F2, F2) {
+    let phi2 = phi * phi;
+    let pr = F2::splat(1.0) - phi2 * F2::splat(1.0 / 10.0);
+    let pi = phi * (F2::splat(0.5) - phi2 * F2::splat(1.0 / 120.0));
+    let m = pr * pr + pi * pi;
+    ((pr * pr - pi * pi) / m, (F2::splat(2.0) * pr * pi) / m)
+}
+
+/// [`apply_rotation`] of two vectors at once.
+#[inline(always)]
+fn apply_rotation2(ux: F2, uy: F2, c: F2, s: F2) -> (F2, F2) {
+    let rx = c * ux - s * uy;
+    let ry = s * ux + c * uy;
+    let norm = (rx * rx + ry * ry).sqrt();
+    (rx / norm, ry / norm)
+}
+
+/// Turns every vector in place: (ux[i], uy[i]) = rotate(ux[i], uy[i], phi(i)), angle[i] += phi(i),
+/// two particles at a time (packed square roots and divisions; the same bits as [`rotate`]).
+/// `shared` gives the factors when every vector turns by the same angle (computed once).
+#[inline(always)]
+pub fn rotate_columns<P: Fn(usize) -> f64>(
+    ux: &mut [f64],
+    uy: &mut [f64],
+    angle: &mut [f64],
+    phi: P,
+    shared: Option<(f64, f64)>,
+) {
+    let n = ux.len();
+    let (uy, angle) = (&mut uy[..n], &mut angle[..n]);
+    let mut k = 0;
+    while k + 1 < n {
+        let l = k + 1;
+        let (p, q) = (phi(k), phi(l));
+        let (c, s) = match shared {
+            Some((c, s)) => (F2::splat(c), F2::splat(s)),
+            None => rotation_factors2(F2::new(p, q)),
+        };
+        let (rx, ry) = apply_rotation2(F2::new(ux[k], ux[l]), F2::new(uy[k], uy[l]), c, s);
+        (ux[k], ux[l]) = rx.lanes();
+        (uy[k], uy[l]) = ry.lanes();
+        angle[k] += p;
+        angle[l] += q;
+        k += 2;
+    }
+    if k < n {
+        let p = phi(k);
+        let (c, s) = shared.unwrap_or_else(|| rotation_factors(p));
+        (ux[k], uy[k]) = apply_rotation(ux[k], uy[k], c, s);
+        angle[k] += p;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn columns_turn_like_single_vectors() {
+        let n = 7;
+        let ux0: [f64; 7] = [1.0, 0.6, -0.8, 0.0, 0.28, -0.96, 0.6];
+        let uy0: [f64; 7] = [0.0, 0.8, 0.6, 1.0, 0.96, 0.28, -0.8];
+        let phis = [0.01, -0.02, 3e-4, 0.1, -1e-6, 0.05, 0.2];
+        let (mut ux, mut uy, mut angle) = (ux0, uy0, [0.5; 7]);
+        rotate_columns(&mut ux, &mut uy, &mut angle, |i| phis[i], None);
+        for i in 0..n {
+            let (x, y) = rotate(ux0[i], uy0[i], phis[i]);
+            assert_eq!(
+                (ux[i].to_bits(), uy[i].to_bits()),
+                (x.to_bits(), y.to_bits())
+            );
+            assert_eq!(angle[i], 0.5 + phis[i]);
+        }
+        let f = rotation_factors(0.03);
+        let (mut ux, mut uy) = (ux0, uy0);
+        rotate_columns(&mut ux, &mut uy, &mut angle, |_| 0.03, Some(f));
+        for i in 0..n {
+            let (x, y) = rotate(ux0[i], uy0[i], 0.03);
+            assert_eq!(
+                (ux[i].to_bits(), uy[i].to_bits()),
+                (x.to_bits(), y.to_bits())
+            );
+        }
+    }
 
     #[test]
     fn matches_trigonometry_to_seventh_order() {

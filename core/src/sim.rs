@@ -19,7 +19,8 @@ use crate::neighbours::{ListSettings, NeighbourList};
 use crate::observe::{
     ContactStats, Nematic, NoObserver, Pair, PairObserver, Sample, CROSSING_FRACTION,
 };
-use crate::rotation::{apply_rotation, rotate, rotation_factors};
+use crate::parallel::{self, Executor, Fastest, PairLoop, Velocities};
+use crate::rotation::{rotate, rotate_columns, rotation_factors};
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
 
@@ -224,6 +225,8 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     step_dt: f64,
     /// Whether the list was built during the current step.
     built_in_step: bool,
+    /// The workers of the parallel force and velocity loops, when lent.
+    par: Option<&'a dyn Executor>,
     _scheme: PhantomData<S>,
 }
 
@@ -250,6 +253,25 @@ impl FirstStage<'_> {
         }
     }
 }
+
+/// What the velocity loop reads of a [`Sim`] (a macro: it borrows fields, not the whole `Sim`).
+macro_rules! velocities {
+    ($sim:ident) => {
+        Velocities {
+            x: &*$sim.cols.x,
+            y: &*$sim.cols.y,
+            ux: &*$sim.cols.ux,
+            uy: &*$sim.cols.uy,
+            mob_t: &*$sim.mob_t,
+            mob_r: &*$sim.mob_r,
+            flow: $sim.flow,
+            host: $sim.host,
+        }
+    };
+}
+
+/// Side of the grid squares of [`Sim::sort_spatially`], in D_s.
+pub const SORT_CELL: f64 = 2.0;
 
 /// Re-draw rounds stop when the best count of crossings has not improved for this many.
 const PATIENCE: usize = 2000;
@@ -409,6 +431,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             stage_speed: 0.0,
             step_dt: params.dt,
             built_in_step: false,
+            par: None,
             _scheme: PhantomData,
         })
     }
@@ -543,12 +566,68 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.placement
     }
 
+    /// Splits the force and velocity loops of unobserved evaluations over `exec`'s workers.
+    /// Results are the same bits as without it (see [`crate::parallel`]).
+    pub fn set_parallel(&mut self, exec: &'a dyn Executor) -> Result<(), Error> {
+        let workers = exec.workers();
+        if !(1..=parallel::MAX_WORKERS).contains(&workers) {
+            return Err(Error::InvalidParameter {
+                name: "threads",
+                value: workers as f64,
+                allowed: "1 to 16",
+            });
+        }
+        self.par = Some(exec);
+        Ok(())
+    }
+
+    /// Renumbers the particles in spatial order: the same configuration, with neighbours close
+    /// in memory, so that the pair loop of a large system reads cached columns. The order is row
+    /// by row along y, then along x, on a grid of [`SORT_CELL`] squares fixed by the box alone (not
+    /// by any list setting, which must change no bit), ties in the old index order. Rows stay
+    /// neighbours under any shear strain. The initial placements end with it.
+    pub fn sort_spatially(&mut self) -> Result<(), Error> {
+        let n = self.n();
+        let (lx, ly) = (self.header.lx, self.header.ly);
+        let ncx = ((lx / SORT_CELL) as u64).max(1);
+        let ncy = ((ly / SORT_CELL) as u64).max(1);
+        // (cell << 32) | index, sorted: keys are distinct, so the unstable sort is deterministic.
+        let keys: &mut [u64] = bytemuck::cast_slice_mut(&mut *self.vx);
+        let c = &mut self.cols;
+        for i in 0..n {
+            let (x, y) = (c.x[i] + 0.5 * lx, c.y[i] + 0.5 * ly);
+            let ix = ((x / lx * ncx as f64) as u64).min(ncx - 1);
+            let iy = ((y / ly * ncy as f64) as u64).min(ncy - 1);
+            keys[i] = ((iy * ncx + ix) << 32) | i as u64;
+        }
+        keys.sort_unstable();
+        let tmp = &mut *self.vy;
+        for col in [
+            &mut *c.x,
+            &mut *c.y,
+            &mut *c.ux,
+            &mut *c.uy,
+            &mut *c.angle,
+            &mut *c.diameter,
+            &mut *self.mob_t,
+            &mut *self.mob_r,
+        ] {
+            for (k, &key) in keys.iter().enumerate() {
+                tmp[k] = col[(key & 0xffff_ffff) as usize];
+            }
+            col.copy_from_slice(tmp);
+        }
+        self.list.invalidate();
+        Ok(())
+    }
+
     /// Draws random centres (overlaps allowed, as in the paper) and uniform random orientations
     /// from `seed`, re-drawing every particle whose spine crosses a lower-indexed one until none
     /// does (MODEL.md, hazard 1). Where that fails at the target density (long rods, very dense),
     /// the particles are drawn at a lower packing fraction (halved up to four times) and the box
     /// is compressed affinely to the target in small steps with overdamped relaxation in between;
-    /// a crossing created on the way is an error.
+    /// a crossing created on the way is an error. The particles are then numbered in spatial
+    /// order ([`Sim::sort_spatially`]).
     pub fn place_random(&mut self, seed: u64) -> Result<Placement, Error> {
         let mut rng = Pcg64::seed_from_u64(seed);
         self.header.seed = seed;
@@ -561,6 +640,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                     drawn_at_fraction: None,
                     relaxation_steps: 0,
                 };
+                self.sort_spatially()?;
                 self.placement = Some(placement);
                 return Ok(placement);
             }
@@ -623,6 +703,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.header.lx = target;
         self.header.ly = target_y;
         let placement = result?;
+        self.sort_spatially()?;
         self.placement = Some(placement);
         Ok(placement)
     }
@@ -777,6 +858,22 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         result.map(|()| steps)
     }
 
+    /// Rebuilds the neighbour list when the positions may have left it incomplete.
+    fn update_list(&mut self, bx: &LeesEdwards, strain: f64) -> Result<(), Error> {
+        let kernel = self.kernel;
+        let cols = self.cols.view();
+        // The positions of this stage are at most 2 dt (largest stage speed so far in this
+        // step) from where the step began (stage positions go back and forth within a step).
+        let bound = self.drift + 2.0 * self.step_dt * self.stage_speed;
+        if self.list.needs_rebuild(&cols, bx, strain, bound) {
+            self.list
+                .build(&cols, bx, strain, |a, b| kernel.reach(a, b))?;
+            self.drift = 0.0;
+            self.built_in_step = true;
+        }
+        Ok(())
+    }
+
     /// Elastic forces and torques at the current columns, accumulated into vx, vy, w.
     fn accumulate_forces<O: PairObserver>(
         &mut self,
@@ -785,82 +882,65 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         obs: &mut O,
     ) -> Result<(), Error> {
         let kernel = self.kernel;
-        {
-            let cols = self.cols.view();
-            // The positions of this stage are at most 2 dt (largest stage speed so far in this
-            // step) from where the step began (stage positions go back and forth within a step).
-            let bound = self.drift + 2.0 * self.step_dt * self.stage_speed;
-            if self.list.needs_rebuild(&cols, bx, strain, bound) {
-                self.list
-                    .build(&cols, bx, strain, |a, b| kernel.reach(a, b))?;
-                self.drift = 0.0;
-                self.built_in_step = true;
-            }
-        }
+        self.update_list(bx, strain)?;
         let n = self.n();
-        let (x, y, ux, uy, dia) = (
-            &*self.cols.x,
-            &*self.cols.y,
-            &*self.cols.ux,
-            &*self.cols.uy,
-            &*self.cols.diameter,
-        );
-        let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
+        let (row_start, nbrs) = self.list.rows();
+        let pl = PairLoop {
+            kernel,
+            bx: *bx,
+            cols: self.cols.view(),
+            row_start,
+            nbrs,
+            min_fraction: self.min_distance_fraction,
+        };
+        let (fx, fy, tau) = (&mut self.vx[..n], &mut self.vy[..n], &mut self.w[..n]);
+        let (step, limit) = (self.header.step, self.overlap_limit);
+        let too_close = |(i, j, overlap)| Error::Overlap {
+            step,
+            i,
+            j,
+            overlap,
+            limit,
+        };
+        if let (false, Some(exec)) = (O::ACTIVE, self.par) {
+            return parallel::evaluate(exec, &pl, None, fx, fy, tau)
+                .map(|_| ())
+                .map_err(too_close);
+        }
         fx.fill(0.0);
         fy.fill(0.0);
         if K::TORQUES {
             // Without torques the column is only written (with the host rotation) afterwards.
             tau.fill(0.0);
         }
-        let (row_start, nbrs) = self.list.rows();
-        for i in 0..n {
-            let (xi, yi, di) = (x[i], y[i], dia[i]);
-            let ui = DVec2::new(ux[i], uy[i]);
-            let (mut fxi, mut fyi) = (fx[i], fy[i]);
-            let mut ti = if K::TORQUES { tau[i] } else { 0.0 };
-            for &j in &nbrs[row_start[i] as usize..row_start[i + 1] as usize] {
-                let j = j as usize;
-                let (dx, dy) = bx.separation(xi, yi, x[j], y[j]);
-                let dr = DVec2::new(dx, dy);
-                if let Some(c) = kernel.contact(dr, ui, DVec2::new(ux[j], uy[j]), di, dia[j]) {
-                    if c.r < self.min_distance_fraction * c.d {
-                        return Err(Error::Overlap {
-                            step: self.header.step,
-                            i,
-                            j,
-                            overlap: c.overlap(),
-                            limit: self.overlap_limit,
-                        });
-                    }
-                    fxi += c.force.x;
-                    fyi += c.force.y;
-                    fx[j] -= c.force.x;
-                    fy[j] -= c.force.y;
-                    if K::TORQUES {
-                        ti += c.torque_i;
-                        tau[j] += c.torque_j;
-                    }
-                    if O::ACTIVE {
-                        let pair = Pair {
-                            i,
-                            j,
-                            dr,
-                            ui,
-                            uj: DVec2::new(ux[j], uy[j]),
-                            di,
-                            dj: dia[j],
-                        };
-                        obs.contact(&pair, &c);
-                    }
+        let (ux, uy, dia) = (pl.cols.ux, pl.cols.uy, pl.cols.diameter);
+        pl.for_rows(
+            0..n,
+            |_| true,
+            |i, j, dr, c| {
+                fx[i] += c.force.x;
+                fy[i] += c.force.y;
+                fx[j] -= c.force.x;
+                fy[j] -= c.force.y;
+                if K::TORQUES {
+                    tau[i] += c.torque_i;
+                    tau[j] += c.torque_j;
                 }
-            }
-            fx[i] = fxi;
-            fy[i] = fyi;
-            if K::TORQUES {
-                tau[i] = ti;
-            }
-        }
-        Ok(())
+                if O::ACTIVE {
+                    let pair = Pair {
+                        i,
+                        j,
+                        dr,
+                        ui: DVec2::new(ux[i], uy[i]),
+                        uj: DVec2::new(ux[j], uy[j]),
+                        di: dia[i],
+                        dj: dia[j],
+                    };
+                    obs.contact(&pair, c);
+                }
+            },
+        )
+        .map_err(too_close)
     }
 
     /// Elastic forces, torques and pair statistics of the current state, without advancing
@@ -884,33 +964,42 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         strain: f64,
         obs: &mut O,
     ) -> Result<(), Error> {
-        self.accumulate_forces(bx, strain, obs)?;
-        let n = self.n();
-        let (x, y, ux, uy) = (&*self.cols.x, &*self.cols.y, &*self.cols.ux, &*self.cols.uy);
-        let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
-        // Velocities against the host, in place.
-        let (flow, host) = (&self.flow, &self.host);
-        let mut check = 0.0;
-        let (mut fastest, mut speed2) = (0, 0.0);
-        // Kernels without torques are disks (beta = 0): the host rotation does not depend on the
-        // orientation, and this is the same number the formula gives for every particle.
-        let w_disk = host.omega(flow, 1.0, 0.0);
-        for i in 0..n {
-            let (hx, hy) = flow.velocity(x[i], y[i]);
-            let (ex, ey) = (fx[i] * self.mob_t[i], fy[i] * self.mob_t[i]);
-            fx[i] = hx + ex;
-            fy[i] = hy + ey;
-            let e2 = ex * ex + ey * ey;
-            if e2 > speed2 {
-                (fastest, speed2) = (i, e2);
+        let Fastest {
+            particle: fastest,
+            speed2,
+            check,
+        } = match self.par {
+            Some(exec) if !O::ACTIVE => {
+                self.update_list(bx, strain)?;
+                let vel = velocities!(self);
+                let (row_start, nbrs) = self.list.rows();
+                let pl = PairLoop {
+                    kernel: self.kernel,
+                    bx: *bx,
+                    cols: self.cols.view(),
+                    row_start,
+                    nbrs,
+                    min_fraction: self.min_distance_fraction,
+                };
+                let (step, limit) = (self.header.step, self.overlap_limit);
+                let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
+                parallel::evaluate(exec, &pl, Some(&vel), fx, fy, tau).map_err(
+                    |(i, j, overlap)| Error::Overlap {
+                        step,
+                        i,
+                        j,
+                        overlap,
+                        limit,
+                    },
+                )?
             }
-            tau[i] = if K::TORQUES {
-                host.omega(flow, ux[i], uy[i]) + tau[i] * self.mob_r[i]
-            } else {
-                w_disk
-            };
-            check += fx[i] + fy[i] + tau[i];
-        }
+            _ => {
+                self.accumulate_forces(bx, strain, obs)?;
+                let vel = velocities!(self);
+                let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
+                vel.apply::<K>(0, fx, fy, tau)
+            }
+        };
         if !check.is_finite() {
             return Err(self.non_finite());
         }
@@ -1456,18 +1545,12 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 Some(rotation_factors(dt * self.w[0]))
             };
             for i in 0..n {
-                let w = self.w[i];
                 let (x, y) = bx1.wrap(c.x[i] + dt * self.vx[i], c.y[i] + dt * self.vy[i]);
                 c.x[i] = x;
                 c.y[i] = y;
-                let (ux, uy) = match shared {
-                    Some((cs, sn)) => apply_rotation(c.ux[i], c.uy[i], cs, sn),
-                    None => rotate(c.ux[i], c.uy[i], dt * w),
-                };
-                c.ux[i] = ux;
-                c.uy[i] = uy;
-                c.angle[i] += dt * w;
             }
+            let w = &*self.w;
+            rotate_columns(c.ux, c.uy, c.angle, |i| dt * w[i], shared);
         } else if S::STAGES == 4 {
             self.rk4_stages(dt, strain0, dstrain, &bx1)?;
         } else {
@@ -1498,21 +1581,17 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 Some(rotation_factors(h * (w0[0] + self.w[0])))
             };
             for i in 0..n {
-                let w = w0[i] + self.w[i];
                 let (x, y) = bx1.wrap(
                     xs[i] + h * (vx0[i] + self.vx[i]),
                     ys[i] + h * (vy0[i] + self.vy[i]),
                 );
                 c.x[i] = x;
                 c.y[i] = y;
-                let (ux, uy) = match shared {
-                    Some((cs, sn)) => apply_rotation(uxs[i], uys[i], cs, sn),
-                    None => rotate(uxs[i], uys[i], h * w),
-                };
-                c.ux[i] = ux;
-                c.uy[i] = uy;
-                c.angle[i] += h * w;
             }
+            c.ux.copy_from_slice(uxs);
+            c.uy.copy_from_slice(uys);
+            let w = &*self.w;
+            rotate_columns(c.ux, c.uy, c.angle, |i| h * (w0[i] + w[i]), shared);
         }
         self.advance_clock(dt, &bx1);
         self.add_step_drift();

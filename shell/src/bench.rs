@@ -1,5 +1,5 @@
 //! `shearsim bench`: the standard workloads, timed in this process: ns per particle-step,
-//! particle-steps per second and memory per particle, the medians of several timed stretches
+//! particle-steps per second, memory per particle and the speed-up on several threads, the medians of several timed stretches
 //! after a warm-up from the random start. Speed is measured here and in the criterion benches,
 //! never asserted in a test.
 
@@ -8,12 +8,14 @@ use std::time::Instant;
 
 use crate::engine::{explain, with_engine, Buffers, Start};
 use crate::scene::Scene;
+use crate::threads::Threads;
 
 /// One workload of the table.
 #[derive(Clone, Debug)]
 pub struct Workload {
     pub name: String,
     pub scene: Scene,
+    pub threads: Threads,
 }
 
 /// One measured row.
@@ -21,6 +23,7 @@ pub struct Workload {
 pub struct BenchRow {
     pub name: String,
     pub n: usize,
+    pub threads: usize,
     pub steps: u64,
     pub ns_per_particle_step: f64,
     pub particle_steps_per_second: f64,
@@ -37,30 +40,31 @@ fn scene(n: usize, alpha: f64, integrator: &str, rate: f64) -> Scene {
     .expect("the standard workloads are valid scenes")
 }
 
-/// The standard set: the three particle shapes at N = 1024 (disks with Euler, the paper's rods
-/// and alpha = 1 with Heun), then disks over N (the scaling check).
-pub fn standard(sizes: &[usize]) -> Vec<Workload> {
+/// The standard set: the three particle shapes at N = 1024 with Euler (one force evaluation per
+/// step, so the rows compare the pair kernels), the paper's rods with its Heun integrator, then
+/// disks over N (the scaling check), each size with every thread count of `threads`.
+pub fn standard(sizes: &[usize], threads: &[usize]) -> Result<Vec<Workload>, String> {
+    let one = |name: &str, alpha: f64, integrator: &str| Workload {
+        name: name.into(),
+        scene: scene(1024, alpha, integrator, 1e-4),
+        threads: Threads(1),
+    };
     let mut w = vec![
-        Workload {
-            name: "disks, Euler".into(),
-            scene: scene(1024, 0.0, "euler", 1e-4),
-        },
-        Workload {
-            name: "alpha 0.001, Heun".into(),
-            scene: scene(1024, 0.001, "heun", 1e-4),
-        },
-        Workload {
-            name: "alpha 1, Heun".into(),
-            scene: scene(1024, 1.0, "heun", 1e-4),
-        },
+        one("disks, Euler", 0.0, "euler"),
+        one("alpha 0.001, Euler", 0.001, "euler"),
+        one("alpha 1, Euler", 1.0, "euler"),
+        one("alpha 0.001, Heun (the paper's)", 0.001, "heun"),
     ];
     for &n in sizes {
-        w.push(Workload {
-            name: format!("disks, Euler, N = {n}"),
-            scene: scene(n, 0.0, "euler", 1e-4),
-        });
+        for &t in threads {
+            w.push(Workload {
+                name: format!("disks, Euler, N = {n}"),
+                scene: scene(n, 0.0, "euler", 1e-4),
+                threads: Threads::new(t)?,
+            });
+        }
     }
-    w
+    Ok(w)
 }
 
 /// Times `repeats` stretches of at least `seconds` each after `warmup` steps.
@@ -73,6 +77,7 @@ pub fn measure(
     let s = &w.scene;
     let n = s.particles.n;
     let mut bufs = Buffers::for_scene(s).map_err(|e| explain(&e, s))?;
+    bufs.set_threads(w.threads);
     let bytes = bufs.layout.bytes_per_particle();
     let (mut times, steps) = with_engine(s, &mut bufs, Start::Fresh, |e| {
         let err = |x| explain(&x, s);
@@ -97,6 +102,7 @@ pub fn measure(
     Ok(BenchRow {
         name: w.name.clone(),
         n,
+        threads: w.threads.0,
         steps,
         ns_per_particle_step: ns,
         particle_steps_per_second: 1e9 / ns,
@@ -105,21 +111,34 @@ pub fn measure(
     })
 }
 
-/// The Markdown table of the rows.
+/// The Markdown table of the rows: each row's cost relative to the first (disks, Euler, one
+/// thread) and, for rows on several threads, the speed-up over the same workload on one.
 pub fn table(rows: &[BenchRow], repeats: usize) -> String {
     let mut s = format!(
-        "| workload | N | ns per particle-step (median of {repeats}) | range | particle-steps/s | bytes per particle |\n|---|---|---|---|---|---|\n"
+        "| workload | N | threads | ns per particle-step (median of {repeats}) | range | particle-steps/s | vs disks N = 1024 | thread speed-up | bytes per particle |\n|---|---|---|---|---|---|---|---|---|\n"
     );
+    let base = rows.first().map(|r| r.ns_per_particle_step);
     for r in rows {
+        let relative = base.map_or("".into(), |b| format!("{:.2}x", r.ns_per_particle_step / b));
+        let speedup = rows
+            .iter()
+            .find(|o| o.name == r.name && o.n == r.n && o.threads == 1)
+            .filter(|_| r.threads > 1)
+            .map_or("".into(), |o| {
+                format!("{:.2}", o.ns_per_particle_step / r.ns_per_particle_step)
+            });
         let _ = writeln!(
             s,
-            "| {} | {} | {:.1} | {:.1} - {:.1} | {:.3e} | {:.0} |",
+            "| {} | {} | {} | {:.1} | {:.1} - {:.1} | {:.3e} | {} | {} | {:.0} |",
             r.name,
             r.n,
+            r.threads,
             r.ns_per_particle_step,
             r.spread.0,
             r.spread.1,
             r.particle_steps_per_second,
+            relative,
+            speedup,
             r.bytes_per_particle
         );
     }

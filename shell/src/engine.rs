@@ -13,6 +13,7 @@ use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
 use crate::scene::{Composition, Integrator, Scene};
+use crate::threads::Threads;
 
 /// What the drivers need of a simulation, whatever its kernel and scheme.
 pub trait Engine {
@@ -116,6 +117,8 @@ pub struct Buffers {
     pub scratch: Vec<f64>,
     pub lists: Vec<u32>,
     pub layout: Layout,
+    /// Threads of the force and velocity loops.
+    pub threads: Threads,
 }
 
 /// The reach of the kernel a scene uses, for sizing the lists.
@@ -204,7 +207,14 @@ impl Buffers {
             scratch: vec![0.0; layout.scratch],
             lists: vec![0; layout.lists],
             layout,
+            threads: Threads(1),
         })
+    }
+
+    /// Splits the force and velocity loops over `threads` std threads (results are the same
+    /// bits; no memory is added).
+    pub fn set_threads(&mut self, threads: Threads) {
+        self.threads = threads;
     }
 }
 
@@ -282,6 +292,9 @@ pub fn with_engine<R>(
         }
         if S::ADAPTIVE {
             sim.set_adaptive(adaptive.0, adaptive.1)?;
+        }
+        if bufs.threads.0 > 1 {
+            sim.set_parallel(&bufs.threads)?;
         }
         if start == Start::Fresh {
             let seed = sim.header().seed;

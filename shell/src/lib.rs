@@ -17,5 +17,6 @@ pub mod scene;
 pub mod stability;
 pub mod svg;
 pub mod sweep;
+pub mod threads;
 pub mod trace;
 pub mod tracefile;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use shearsim::run::{format_report, resume, run_scene, RunOptions, Until};
 use shearsim::scene::Scene;
+use shearsim::threads::Threads;
 
 /// Simulations of athermal, frictionless, bidisperse spherocylinders (and disks) under steady
 /// shear, overdamped against an affinely deformed host fluid (Marschall, Keta, Olsson and Teitel,
@@ -53,8 +54,9 @@ enum Command {
     /// block-averaged means, from a trace after its transient; writes analysis.md/.json,
     /// spectrum.csv and spectrum.svg.
     Analyze(AnalyzeArgs),
-    /// Time the standard workloads (disks, alpha = 0.001 and alpha = 1 at N = 1024, then disks
-    /// over N) and print ns per particle-step, particle-steps/s and memory per particle.
+    /// Time the standard workloads (disks, alpha = 0.001 and alpha = 1 at N = 1024 with Euler,
+    /// the paper's Heun rods, then disks over N and thread counts) and print ns per
+    /// particle-step, particle-steps/s, memory per particle and the thread speed-up.
     Bench(BenchArgs),
     /// Run every combination of a sweep file's values (in parallel, restartable: finished points
     /// are skipped, interrupted ones resumed), then write table.csv and the standard plots.
@@ -120,6 +122,9 @@ struct BenchArgs {
     /// Steps from the random start before timing.
     #[arg(long, default_value_t = 2000)]
     warmup: u64,
+    /// Thread counts of the disk scaling rows, comma separated (1 to 16 each).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    threads: Vec<usize>,
 }
 
 #[derive(clap::Args)]
@@ -260,6 +265,19 @@ struct OutputFlags {
     /// No progress bar and no table: print only the final state hash.
     #[arg(long)]
     quiet: bool,
+    /// Threads of the pair loop, 1 to 16 (for large N; changes speed, never results).
+    #[arg(long, value_name = "T", default_value = "1", value_parser = parse_threads)]
+    threads: Threads,
+}
+
+fn parse_threads(s: &str) -> Result<Threads, String> {
+    let n: usize = s.parse().map_err(|_| {
+        format!(
+            "{s:?} is not a thread count: the allowed values are {}",
+            Threads::ALLOWED
+        )
+    })?;
+    Threads::new(n)
 }
 
 impl OutputFlags {
@@ -269,6 +287,7 @@ impl OutputFlags {
             force: self.force,
             trace: !self.no_trace,
             progress: !self.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            threads: self.threads,
         }
     }
 }
@@ -442,11 +461,11 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
         !cfg!(debug_assertions)
     );
     let mut rows = Vec::new();
-    for w in standard(&a.sizes) {
+    for w in standard(&a.sizes, &a.threads)? {
         let r = measure(&w, a.warmup, a.seconds, a.repeats)?;
         eprintln!(
-            "{}: {:.1} ns per particle-step",
-            r.name, r.ns_per_particle_step
+            "{}, {} thread(s): {:.1} ns per particle-step",
+            r.name, r.threads, r.ns_per_particle_step
         );
         rows.push(r);
     }

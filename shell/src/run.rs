@@ -16,6 +16,7 @@ use crate::distributions::Distributions;
 use crate::driver::{Drive, Stop};
 use crate::engine::{explain, with_engine, Buffers, Engine, Start};
 use crate::scene::Scene;
+use crate::threads::Threads;
 use crate::trace::{distributions_message, Sink, TraceWriter};
 
 /// How a run writes its results.
@@ -29,6 +30,8 @@ pub struct RunOptions {
     pub trace: bool,
     /// Show a progress bar on the terminal.
     pub progress: bool,
+    /// Threads of the pair loop (changes speed, never results).
+    pub threads: Threads,
 }
 
 /// What a finished run reports.
@@ -48,6 +51,8 @@ pub struct RunReport {
     pub particle_steps_per_second: f64,
     pub list_builds: u64,
     pub bytes_per_particle: f64,
+    /// Threads of the pair loop.
+    pub threads: usize,
     /// How the initial configuration was made.
     pub placement: String,
     /// Final state hash, 16 hex digits.
@@ -222,8 +227,9 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
         opts.force,
     )?;
     check_space(&opts.out, &scene, 0, opts.trace)?;
-    let bufs = Buffers::for_scene(&scene)
+    let mut bufs = Buffers::for_scene(&scene)
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
+    bufs.set_threads(opts.threads);
     let averages = RunAverages::new(scene.gdot(), scene.transient_steps());
     let distributions = Distributions::for_scene(&scene, &bufs.header)
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
@@ -278,8 +284,9 @@ pub fn resume(
     let trace_name = format!("trace.from-{step}.mcap");
     prepare_output(&opts.out, &[&trace_name], opts.force)?;
     check_space(&opts.out, &scene, step, opts.trace)?;
-    let bufs = Buffers::holding(&scene, ck.header, &ck.arena)
+    let mut bufs = Buffers::holding(&scene, ck.header, &ck.arena)
         .map_err(|e| RunError(format!("checkpoint: {e}")))?;
+    bufs.set_threads(opts.threads);
     let distributions = Distributions::resumed(&scene, &ck.header, &ck.driver.observers)
         .map_err(|e| RunError(format!("checkpoint: {e}")))?;
     let trace = opts.out.join(trace_name);
@@ -404,6 +411,7 @@ fn execute(
         particle_steps_per_second: steps as f64 * n as f64 / driven.wall_seconds,
         list_builds: builds,
         bytes_per_particle,
+        threads: opts.threads.0,
         placement: match placement {
             Some(p) => match p.drawn_at_fraction {
                 None => format!("drawn at the target phi, {} re-draw rounds for crossing spines", p.rounds),
@@ -494,8 +502,9 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
             s.block_len, s.blocks, s.block_correlation, threshold
         );
     }
-    let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s",
-        r.steps, r.wall_seconds, r.steps_per_second, r.ns_per_particle_step, r.particle_steps_per_second);
+    let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s ({} thread{})",
+        r.steps, r.wall_seconds, r.steps_per_second, r.ns_per_particle_step, r.particle_steps_per_second,
+        r.threads, if r.threads == 1 { "" } else { "s" });
     let _ = writeln!(out, "initial configuration: {}", r.placement);
     let _ = writeln!(
         out,

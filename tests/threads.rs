@@ -1,0 +1,71 @@
+//! Deterministic threads (DESIGN.md rule 2): the force and velocity loops split over 2, 3 or 4
+//! std threads give the same bits as the serial loops, for disks and for rods (forces and
+//! torques), through list rebuilds, observed and unobserved steps; their errors are the serial
+//! loops'.
+
+use shearsim::engine::{with_engine, Buffers, Start};
+use shearsim::scene::Scene;
+use shearsim::threads::Threads;
+
+/// Dense sheared scenes with many contacts and list rebuilds in a few hundred steps.
+fn scene(alpha: f64, integrator: &str) -> Scene {
+    Scene::from_toml(&format!(
+        "[particles]\nn = 1500\nalpha = {alpha}\nphi = 0.86\n[flow]\nkind = \"simple_shear\"\n\
+         rate = 5e-3\n[run]\nseed = 11\nsteps = 400\nintegrator = \"{integrator}\"\n"
+    ))
+    .unwrap()
+}
+
+/// The final state hash, list builds and arena after the scene's steps, with some observed.
+fn run(s: &Scene, threads: usize) -> (u64, u64, Vec<f64>) {
+    let mut bufs = Buffers::for_scene(s).unwrap();
+    bufs.set_threads(Threads::new(threads).unwrap());
+    let (hash, builds) = with_engine(s, &mut bufs, Start::Fresh, |e| {
+        for _ in 0..4 {
+            e.steps(s.total_steps() / 4 - 1).unwrap();
+            e.step_observed().unwrap();
+        }
+        (e.state_hash(), e.list_builds())
+    })
+    .unwrap();
+    (hash, builds, bufs.arena.clone())
+}
+
+#[test]
+fn threads_give_the_serial_bits() {
+    for (alpha, integrator) in [(0.0, "euler"), (0.0, "heun"), (1.0, "heun"), (0.001, "rk4")] {
+        let s = scene(alpha, integrator);
+        let (h1, builds, a1) = run(&s, 1);
+        assert!(
+            builds >= 2,
+            "alpha {alpha}: the list was rebuilt ({builds} builds)"
+        );
+        for threads in [2, 3, 4] {
+            let (h, b, a) = run(&s, threads);
+            assert_eq!(
+                h, h1,
+                "alpha {alpha} {integrator}, {threads} threads: state differs"
+            );
+            assert_eq!(b, builds);
+            assert!(a.iter().zip(&a1).all(|(x, y)| x.to_bits() == y.to_bits()));
+        }
+    }
+}
+
+#[test]
+fn threaded_errors_are_the_serial_ones() {
+    // An overlap limit the random start violates: the same step and pair are named.
+    let mut s = scene(1.0, "euler");
+    s.run.max_overlap = Some(0.05);
+    let message = |threads: usize| {
+        let mut bufs = Buffers::for_scene(&s).unwrap();
+        bufs.set_threads(Threads::new(threads).unwrap());
+        let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
+        format!("{:?}", r.map(|inner| inner.map(|_| ())))
+    };
+    let serial = message(1);
+    assert!(serial.contains("Overlap"), "{serial}");
+    assert_eq!(message(2), serial);
+    assert_eq!(message(4), serial);
+    assert!(Threads::new(0).is_err() && Threads::new(17).is_err());
+}
