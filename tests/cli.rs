@@ -331,18 +331,23 @@ fn bench_prints_the_standard_table() {
             "1",
             "--warmup",
             "10",
+            "--threads",
+            "1,2",
         ])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}");
     let rows: Vec<&str> = text.lines().filter(|l| l.starts_with("| ")).collect();
-    // Header and four workloads.
-    assert_eq!(rows.len(), 5, "{text}");
+    // Header, four workloads at N = 1024, and N = 256 on one and two threads.
+    assert_eq!(rows.len(), 7, "{text}");
     for r in &rows[1..] {
-        let rate: f64 = r.split('|').nth(5).unwrap().trim().parse().unwrap();
+        let rate: f64 = r.split('|').nth(6).unwrap().trim().parse().unwrap();
         assert!(rate > 0.0, "{r}");
     }
+    // The two-thread row states its speed-up over the one-thread row.
+    let speedup: f64 = rows[6].split('|').nth(8).unwrap().trim().parse().unwrap();
+    assert!(speedup > 0.0, "{}", rows[6]);
     let bad = Command::new(shearsim_bin("dev"))
         .args(["bench", "--repeats", "0"])
         .output()

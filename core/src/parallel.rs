@@ -24,7 +24,7 @@ use glam::DVec2;
 use crate::contact::{Contact, PairKernel};
 use crate::dynamics::{HostFlow, HostRotation};
 use crate::lees_edwards::LeesEdwards;
-use crate::state::Columns;
+use crate::state::{Columns, ColumnsMut};
 
 /// Most workers of one parallel loop.
 pub const MAX_WORKERS: usize = 16;
@@ -197,8 +197,77 @@ impl Executor for Serial {
     }
 }
 
-/// One worker's share: its particles' force (then velocity) columns.
-pub struct Task<'t> {
+/// One worker's share of a parallel loop.
+pub enum Task<'t> {
+    Forces(ForceTask<'t>),
+    Update(Chunk<'t>),
+}
+
+/// One worker's share of the state update: its particles' state columns.
+pub struct Chunk<'t> {
+    /// Index of the chunk's first particle.
+    pub first: usize,
+    pub x: &'t mut [f64],
+    pub y: &'t mut [f64],
+    pub ux: &'t mut [f64],
+    pub uy: &'t mut [f64],
+    pub angle: &'t mut [f64],
+}
+
+/// Runs `f` over the state columns in contiguous chunks, one per worker (one chunk without an
+/// executor). For per-particle updates, whose results do not depend on the chunks.
+pub fn for_chunks(
+    exec: Option<&dyn Executor>,
+    cols: &mut ColumnsMut<'_>,
+    f: &(dyn Fn(&mut Chunk<'_>) + Sync),
+) {
+    let n = cols.x.len();
+    let workers = exec.map_or(1, |e| e.workers().clamp(1, MAX_WORKERS));
+    let mut rest = (
+        &mut *cols.x,
+        &mut *cols.y,
+        &mut *cols.ux,
+        &mut *cols.uy,
+        &mut *cols.angle,
+    );
+    let mut tasks: heapless::Vec<Task<'_>, MAX_WORKERS> = heapless::Vec::new();
+    for w in 0..workers {
+        let (a, b) = (n * w / workers, n * (w + 1) / workers);
+        let (x, x1) = core::mem::take(&mut rest.0).split_at_mut(b - a);
+        let (y, y1) = core::mem::take(&mut rest.1).split_at_mut(b - a);
+        let (ux, ux1) = core::mem::take(&mut rest.2).split_at_mut(b - a);
+        let (uy, uy1) = core::mem::take(&mut rest.3).split_at_mut(b - a);
+        let (angle, angle1) = core::mem::take(&mut rest.4).split_at_mut(b - a);
+        rest = (x1, y1, ux1, uy1, angle1);
+        let chunk = Chunk {
+            first: a,
+            x,
+            y,
+            ux,
+            uy,
+            angle,
+        };
+        // Capacity MAX_WORKERS holds the at most MAX_WORKERS tasks.
+        let _ = tasks.push(Task::Update(chunk));
+    }
+    match exec {
+        Some(e) if workers > 1 => e.run(&mut tasks, &|t| {
+            if let Task::Update(c) = t {
+                f(c)
+            }
+        }),
+        _ => {
+            for t in tasks.iter_mut() {
+                if let Task::Update(c) = t {
+                    f(c)
+                }
+            }
+        }
+    }
+}
+
+/// One worker's share of the force loop: its particles' force (then velocity) columns.
+pub struct ForceTask<'t> {
     pub rows: Range<usize>,
     pub fx: &'t mut [f64],
     pub fy: &'t mut [f64],
@@ -247,25 +316,31 @@ pub fn evaluate<K: PairKernel>(
         let (e, g) = core::mem::take(&mut tau_rest).split_at_mut(len);
         (fx_rest, fy_rest, tau_rest) = (b, d, g);
         // Capacity MAX_WORKERS holds the at most MAX_WORKERS tasks.
-        let _ = tasks.push(Task {
+        let _ = tasks.push(Task::Forces(ForceTask {
             rows: bounds[w]..bounds[w + 1],
             fx: a,
             fy: c,
             tau: e,
             result: Ok(Fastest::default()),
-        });
+        }));
     }
-    exec.run(&mut tasks, &|t| work(pl, vel, t));
+    exec.run(&mut tasks, &|t| {
+        if let Task::Forces(t) = t {
+            work(pl, vel, t)
+        }
+    });
     let mut out = Fastest::default();
     // The first problem in the serial order: an earlier worker's rows come first.
     for t in tasks.iter() {
-        out = out.then(t.result?);
+        if let Task::Forces(t) = t {
+            out = out.then(t.result?);
+        }
     }
     Ok(out)
 }
 
 /// One worker's forces and velocities (see the module text).
-fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &mut Task<'_>) {
+fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &mut ForceTask<'_>) {
     let (a, b) = (t.rows.start, t.rows.end);
     let (fx, fy, tau) = (&mut *t.fx, &mut *t.fy, &mut *t.tau);
     fx.fill(0.0);

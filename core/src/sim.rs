@@ -1544,13 +1544,15 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             } else {
                 Some(rotation_factors(dt * self.w[0]))
             };
-            for i in 0..n {
-                let (x, y) = bx1.wrap(c.x[i] + dt * self.vx[i], c.y[i] + dt * self.vy[i]);
-                c.x[i] = x;
-                c.y[i] = y;
-            }
-            let w = &*self.w;
-            rotate_columns(c.ux, c.uy, c.angle, |i| dt * w[i], shared);
+            let (vx, vy, w) = (&*self.vx, &*self.vy, &*self.w);
+            parallel::for_chunks(self.par, c, &|c| {
+                let a = c.first;
+                for k in 0..c.x.len() {
+                    let i = a + k;
+                    (c.x[k], c.y[k]) = bx1.wrap(c.x[k] + dt * vx[i], c.y[k] + dt * vy[i]);
+                }
+                rotate_columns(c.ux, c.uy, c.angle, |k| dt * w[a + k], shared);
+            });
         } else if S::STAGES == 4 {
             self.rk4_stages(dt, strain0, dstrain, &bx1)?;
         } else {
@@ -1558,14 +1560,16 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             self.save_start();
             {
                 let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &self.saved;
-                let c = &mut self.cols;
-                for i in 0..n {
-                    c.x[i] = xs[i] + dt * vx0[i];
-                    c.y[i] = ys[i] + dt * vy0[i];
-                    let (ux, uy) = rotate(uxs[i], uys[i], dt * w0[i]);
-                    c.ux[i] = ux;
-                    c.uy[i] = uy;
-                }
+                let (xs, ys, uxs, uys, vx0, vy0, w0) =
+                    (&**xs, &**ys, &**uxs, &**uys, &**vx0, &**vy0, &**w0);
+                parallel::for_chunks(self.par, &mut self.cols, &|c| {
+                    for k in 0..c.x.len() {
+                        let i = c.first + k;
+                        c.x[k] = xs[i] + dt * vx0[i];
+                        c.y[k] = ys[i] + dt * vy0[i];
+                        (c.ux[k], c.uy[k]) = rotate(uxs[i], uys[i], dt * w0[i]);
+                    }
+                });
             }
             if let Err(e) = self.evaluate(&bx1, strain1, &mut NoObserver) {
                 self.restore_saved();
@@ -1580,18 +1584,20 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             } else {
                 Some(rotation_factors(h * (w0[0] + self.w[0])))
             };
-            for i in 0..n {
-                let (x, y) = bx1.wrap(
-                    xs[i] + h * (vx0[i] + self.vx[i]),
-                    ys[i] + h * (vy0[i] + self.vy[i]),
-                );
-                c.x[i] = x;
-                c.y[i] = y;
-            }
-            c.ux.copy_from_slice(uxs);
-            c.uy.copy_from_slice(uys);
-            let w = &*self.w;
-            rotate_columns(c.ux, c.uy, c.angle, |i| h * (w0[i] + w[i]), shared);
+            let (xs, ys, uxs, uys, vx0, vy0, w0) =
+                (&**xs, &**ys, &**uxs, &**uys, &**vx0, &**vy0, &**w0);
+            let (vx, vy, w) = (&*self.vx, &*self.vy, &*self.w);
+            parallel::for_chunks(self.par, c, &|c| {
+                let a = c.first;
+                for k in 0..c.x.len() {
+                    let i = a + k;
+                    (c.x[k], c.y[k]) =
+                        bx1.wrap(xs[i] + h * (vx0[i] + vx[i]), ys[i] + h * (vy0[i] + vy[i]));
+                }
+                c.ux.copy_from_slice(&uxs[a..a + c.ux.len()]);
+                c.uy.copy_from_slice(&uys[a..a + c.uy.len()]);
+                rotate_columns(c.ux, c.uy, c.angle, |k| h * (w0[a + k] + w[a + k]), shared);
+            });
         }
         self.advance_clock(dt, &bx1);
         self.add_step_drift();
