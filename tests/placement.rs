@@ -74,3 +74,25 @@ fn compression_reaches_the_target_box_without_crossings() {
         "a fraction above 1 is refused"
     );
 }
+
+/// The placements end in spatial order (row by row on the fixed 2 D_s grid), keeping the
+/// 50:50 mixture, so that neighbours are close in memory.
+#[test]
+fn placements_are_numbered_in_spatial_order() {
+    let (mut o, l) = buffers(2048, 0.001, 0.84);
+    let mut sim = o.sim::<_, Euler>(Spherocylinder::new(0.001), &PARAMS);
+    sim.place_random(3).unwrap();
+    let cols = sim.columns();
+    let cells = (l / shearsim_core::sim::SORT_CELL) as u64;
+    let cell = |i: usize| {
+        let ix = (((cols.x[i] + 0.5 * l) / l * cells as f64) as u64).min(cells - 1);
+        let iy = (((cols.y[i] + 0.5 * l) / l * cells as f64) as u64).min(cells - 1);
+        iy * cells + ix
+    };
+    assert!(
+        (1..2048).all(|i| cell(i - 1) <= cell(i)),
+        "not in grid order"
+    );
+    let big = cols.diameter.iter().filter(|&&d| d > 1.0).count();
+    assert_eq!(big, 1024, "the mixture is kept");
+}

@@ -621,6 +621,41 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         Ok(())
     }
 
+    /// Relaxes the initial configuration without flow for `steps` steps of length `dt` (smaller
+    /// than the run's: a random start overlaps deeply, and a large run step would move
+    /// particles by more than the skin), then resets the clock, the strain and the accumulated
+    /// angles as the placements do. Returns the largest overlap left.
+    pub fn relax_start(&mut self, steps: u64, dt: f64) -> Result<f64, Error> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(Error::InvalidParameter {
+                name: "particles.relax_dt",
+                value: dt,
+                allowed: "a finite time step > 0",
+            });
+        }
+        let (flow, run_dt) = (self.flow, self.dt);
+        self.flow = HostFlow::simple_shear(0.0);
+        self.dt = dt;
+        let mut result = Ok(());
+        for _ in 0..steps {
+            if let Err(e) = self.step() {
+                result = Err(e);
+                break;
+            }
+        }
+        (self.flow, self.dt) = (flow, run_dt);
+        self.list.invalidate();
+        let h = &mut *self.header;
+        (h.step, h.time, h.strain, h.le_offset) = (0, 0.0, 0.0, 0.0);
+        self.cols.angle.fill(0.0);
+        (self.drift, self.stage_speed) = (0.0, 0.0);
+        result?;
+        let mut stats = ContactStats::default();
+        let bx = self.box_at(0.0);
+        self.accumulate_forces(&bx, 0.0, &mut stats)?;
+        Ok(stats.max_overlap)
+    }
+
     /// Draws random centres (overlaps allowed, as in the paper) and uniform random orientations
     /// from `seed`, re-drawing every particle whose spine crosses a lower-indexed one until none
     /// does (MODEL.md, hazard 1). Where that fails at the target density (long rods, very dense),

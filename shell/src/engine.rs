@@ -271,7 +271,7 @@ pub fn with_engine<R>(
         kernel: K,
         params: &Params,
         (max_overlap, flow): (Option<f64>, Option<HostFlow>),
-        adaptive: (f64, f64),
+        (adaptive, relax): ((f64, f64), (u64, f64)),
         start: Start,
         f: impl FnOnce(&mut dyn Engine) -> R,
     ) -> Result<R, Error> {
@@ -299,12 +299,16 @@ pub fn with_engine<R>(
         if start == Start::Fresh {
             let seed = sim.header().seed;
             sim.place_random(seed)?;
+            if relax.0 > 0 {
+                sim.relax_start(relax.0, relax.1)?;
+            }
         }
         Ok(f(&mut sim))
     }
     let rods = Spherocylinder::new(alpha);
     let flow = (!lees_edwards).then_some(host);
-    let (p, m, a) = (&params, (max_overlap, flow), adaptive);
+    let relax = (scene.particles.relax_steps, scene.particles.relax_dt);
+    let (p, m, a) = (&params, (max_overlap, flow), (adaptive, relax));
     match (alpha == 0.0, scene.run.integrator) {
         (true, Integrator::Euler) => go::<Disk, Euler, R>(bufs, Disk, p, m, a, start, f),
         (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, p, m, a, start, f),

@@ -413,15 +413,26 @@ fn execute(
         bytes_per_particle,
         threads: opts.threads.0,
         placement: match placement {
-            Some(p) => match p.drawn_at_fraction {
-                None => format!("drawn at the target phi, {} re-draw rounds for crossing spines", p.rounds),
-                Some(fraction) => format!(
-                    "drawn at phi = {:.4} ({} re-draw rounds), compressed to the target in {} relaxation steps",
-                    fraction * scene.particles.phi,
-                    p.rounds,
-                    p.relaxation_steps
-                ),
-            },
+            Some(p) => {
+                let drawn = match p.drawn_at_fraction {
+                    None => format!("drawn at the target phi, {} re-draw rounds for crossing spines", p.rounds),
+                    Some(fraction) => format!(
+                        "drawn at phi = {:.4} ({} re-draw rounds), compressed to the target in {} relaxation steps",
+                        fraction * scene.particles.phi,
+                        p.rounds,
+                        p.relaxation_steps
+                    ),
+                };
+                let pt = &scene.particles;
+                if pt.relax_steps > 0 {
+                    format!(
+                        "{drawn}, then relaxed without flow for {} steps of dt = {}",
+                        pt.relax_steps, pt.relax_dt
+                    )
+                } else {
+                    drawn
+                }
+            }
             None => "resumed from a checkpoint".into(),
         },
         final_hash: format!("{hash:016x}"),

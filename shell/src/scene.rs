@@ -109,6 +109,18 @@ pub struct Particles {
     /// Big/small size ratio (1.4 in the paper).
     #[serde(default = "default_size_ratio")]
     pub size_ratio: f64,
+    /// Steps of relaxation without flow after the random placement, before step 0 (default 0:
+    /// the paper shears the random start directly). Lets a run use a time step larger than the
+    /// random start's deep overlaps allow.
+    #[serde(default)]
+    pub relax_steps: u64,
+    /// Time step of that relaxation (default 0.02, the paper's).
+    #[serde(default = "default_relax_dt")]
+    pub relax_dt: f64,
+}
+
+fn default_relax_dt() -> f64 {
+    0.02
 }
 
 fn default_size_ratio() -> f64 {
@@ -573,6 +585,14 @@ impl Scene {
                     )));
                 }
             }
+        }
+        let relax_dt = self.particles.relax_dt;
+        if !(relax_dt > 0.0 && relax_dt.is_finite()) {
+            return Err(bad(
+                "particles.relax_dt",
+                relax_dt,
+                "a finite time step > 0 (the relaxation of the random start)",
+            ));
         }
         if let Some(m) = r.max_overlap {
             if !(m > 0.0 && m <= 1.0) {
