@@ -3,8 +3,7 @@
 //!
 //! The compiler cannot vectorise a loop that calls `libm::sqrt` (it is inline assembly on x86),
 //! and `f64::sqrt` is not in `core`, so those loops use these two-lane values instead. Every
-//! operation is the IEEE operation of each lane (correctly rounded `+ - * / sqrt`, exact sign
-//! changes and selections), so a lane holds the same bits as the scalar code: DESIGN.md rule 1.
+//! operation is the IEEE operation of each lane (correctly rounded `+ - * / sqrt`), so a lane holds the same bits as the scalar code: DESIGN.md rule 1.
 //! SSE2 (every x86-64 and our i686 target) and NEON (every aarch64) have them; other targets,
 //! and the `soft-float` build that checks the software square root, use two scalars.
 //!
@@ -26,8 +25,6 @@ mod imp {
 
     #[derive(Clone, Copy)]
     pub struct F2(__m128d);
-    #[derive(Clone, Copy)]
-    pub struct M2(__m128d);
 
     // SAFETY (every block below): SSE2 is enabled at compile time (the module's cfg), the
     // intrinsics need nothing else and access no memory.
@@ -69,31 +66,6 @@ mod imp {
         pub fn sqrt(self) -> F2 {
             F2(unsafe { _mm_sqrt_pd(self.0) })
         }
-        /// -self, exactly (the sign bit flipped).
-        #[inline(always)]
-        pub fn negated(self) -> F2 {
-            F2(unsafe { _mm_xor_pd(self.0, _mm_set1_pd(-0.0)) })
-        }
-        #[inline(always)]
-        pub fn gt(self, o: F2) -> M2 {
-            M2(unsafe { _mm_cmpgt_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn lt(self, o: F2) -> M2 {
-            M2(unsafe { _mm_cmplt_pd(self.0, o.0) })
-        }
-    }
-
-    impl M2 {
-        /// self ? a : +0.0 per lane.
-        #[inline(always)]
-        pub fn or_zero(self, a: F2) -> F2 {
-            F2(unsafe { _mm_and_pd(self.0, a.0) })
-        }
-        #[inline(always)]
-        pub fn any(self) -> bool {
-            unsafe { _mm_movemask_pd(self.0) != 0 }
-        }
     }
 }
 
@@ -107,8 +79,6 @@ mod imp {
 
     #[derive(Clone, Copy)]
     pub struct F2(float64x2_t);
-    #[derive(Clone, Copy)]
-    pub struct M2(uint64x2_t);
 
     // SAFETY (every block below): NEON is enabled at compile time (the module's cfg), the
     // intrinsics need nothing else and access no memory.
@@ -145,29 +115,6 @@ mod imp {
         pub fn sqrt(self) -> F2 {
             F2(unsafe { vsqrtq_f64(self.0) })
         }
-        #[inline(always)]
-        pub fn negated(self) -> F2 {
-            F2(unsafe { vnegq_f64(self.0) })
-        }
-        #[inline(always)]
-        pub fn gt(self, o: F2) -> M2 {
-            M2(unsafe { vcgtq_f64(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn lt(self, o: F2) -> M2 {
-            M2(unsafe { vcltq_f64(self.0, o.0) })
-        }
-    }
-
-    impl M2 {
-        #[inline(always)]
-        pub fn or_zero(self, a: F2) -> F2 {
-            F2(unsafe { vreinterpretq_f64_u64(vandq_u64(self.0, vreinterpretq_u64_f64(a.0))) })
-        }
-        #[inline(always)]
-        pub fn any(self) -> bool {
-            unsafe { vmaxvq_u32(vreinterpretq_u32_u64(self.0)) != 0 }
-        }
     }
 }
 
@@ -186,8 +133,6 @@ mod imp {
 mod imp {
     #[derive(Clone, Copy)]
     pub struct F2(f64, f64);
-    #[derive(Clone, Copy)]
-    pub struct M2(bool, bool);
 
     impl F2 {
         #[inline(always)]
@@ -222,36 +167,10 @@ mod imp {
         pub fn sqrt(self) -> F2 {
             F2(libm::sqrt(self.0), libm::sqrt(self.1))
         }
-        #[inline(always)]
-        pub fn negated(self) -> F2 {
-            F2(-self.0, -self.1)
-        }
-        #[inline(always)]
-        pub fn gt(self, o: F2) -> M2 {
-            M2(self.0 > o.0, self.1 > o.1)
-        }
-        #[inline(always)]
-        pub fn lt(self, o: F2) -> M2 {
-            M2(self.0 < o.0, self.1 < o.1)
-        }
-    }
-
-    impl M2 {
-        #[inline(always)]
-        pub fn or_zero(self, a: F2) -> F2 {
-            F2(
-                if self.0 { a.0 } else { 0.0 },
-                if self.1 { a.1 } else { 0.0 },
-            )
-        }
-        #[inline(always)]
-        pub fn any(self) -> bool {
-            self.0 || self.1
-        }
     }
 }
 
-pub use imp::{F2, M2};
+pub use imp::F2;
 
 macro_rules! binary {
     ($trait:ident, $method:ident, $lane:ident) => {
@@ -268,15 +187,6 @@ binary!(Add, add, plus);
 binary!(Sub, sub, minus);
 binary!(Mul, mul, times);
 binary!(Div, div, over);
-
-impl core::ops::Neg for F2 {
-    type Output = F2;
-    /// Exact: only the sign bit changes.
-    #[inline(always)]
-    fn neg(self) -> F2 {
-        self.negated()
-    }
-}
 
 #[cfg(test)]
 mod tests {
@@ -297,16 +207,9 @@ mod tests {
                 same(x - y, (a - b, b - a));
                 same(x * y, (a * b, b * a));
                 same(x / y, (a / b, b / a));
-                same(-x, (-a, -b));
                 if a >= 0.0 && b >= 0.0 {
                     same(x.sqrt(), (libm::sqrt(a), libm::sqrt(b)));
                 }
-                let m = x.gt(y);
-                same(
-                    m.or_zero(F2::splat(7.0)),
-                    (if a > b { 7.0 } else { 0.0 }, if b > a { 7.0 } else { 0.0 }),
-                );
-                assert_eq!(x.lt(y).any(), a < b || b < a);
             }
         }
     }

@@ -93,10 +93,7 @@ impl<K: PairKernel> PairLoop<'_, K> {
 /// What the velocity loop reads: V = host flow + mobility times the elastic force (and the
 /// same for the rotation), in place of the forces.
 pub struct Velocities<'c> {
-    pub x: &'c [f64],
-    pub y: &'c [f64],
-    pub ux: &'c [f64],
-    pub uy: &'c [f64],
+    pub cols: Columns<'c>,
     pub mob_t: &'c [f64],
     pub mob_r: &'c [f64],
     pub flow: HostFlow,
@@ -138,10 +135,10 @@ impl Velocities<'_> {
         let len = fx.len();
         let r = first..first + len;
         let (x, y, ux, uy) = (
-            &self.x[r.clone()],
-            &self.y[r.clone()],
-            &self.ux[r.clone()],
-            &self.uy[r.clone()],
+            &self.cols.x[r.clone()],
+            &self.cols.y[r.clone()],
+            &self.cols.ux[r.clone()],
+            &self.cols.uy[r.clone()],
         );
         let (mob_t, mob_r) = (&self.mob_t[r.clone()], &self.mob_r[r]);
         let (fy, tau) = (&mut fy[..len], &mut tau[..len]);
@@ -250,19 +247,14 @@ pub fn for_chunks(
         // Capacity MAX_WORKERS holds the at most MAX_WORKERS tasks.
         let _ = tasks.push(Task::Update(chunk));
     }
-    match exec {
-        Some(e) if workers > 1 => e.run(&mut tasks, &|t| {
-            if let Task::Update(c) = t {
-                f(c)
-            }
-        }),
-        _ => {
-            for t in tasks.iter_mut() {
-                if let Task::Update(c) = t {
-                    f(c)
-                }
-            }
+    let run = |t: &mut Task<'_>| {
+        if let Task::Update(c) = t {
+            f(c)
         }
+    };
+    match exec {
+        Some(e) if workers > 1 => e.run(&mut tasks, &run),
+        _ => Serial(1).run(&mut tasks, &run),
     }
 }
 

@@ -258,10 +258,7 @@ impl FirstStage<'_> {
 macro_rules! velocities {
     ($sim:ident) => {
         Velocities {
-            x: &*$sim.cols.x,
-            y: &*$sim.cols.y,
-            ux: &*$sim.cols.ux,
-            uy: &*$sim.cols.uy,
+            cols: $sim.cols.view(),
             mob_t: &*$sim.mob_t,
             mob_r: &*$sim.mob_r,
             flow: $sim.flow,
@@ -624,8 +621,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// Relaxes the initial configuration without flow for `steps` steps of length `dt` (smaller
     /// than the run's: a random start overlaps deeply, and a large run step would move
     /// particles by more than the skin), then resets the clock, the strain and the accumulated
-    /// angles as the placements do. Returns the largest overlap left.
-    pub fn relax_start(&mut self, steps: u64, dt: f64) -> Result<f64, Error> {
+    /// angles as the placements do.
+    pub fn relax_start(&mut self, steps: u64, dt: f64) -> Result<(), Error> {
         if !(dt > 0.0 && dt.is_finite()) {
             return Err(Error::InvalidParameter {
                 name: "particles.relax_dt",
@@ -649,11 +646,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         (h.step, h.time, h.strain, h.le_offset) = (0, 0.0, 0.0, 0.0);
         self.cols.angle.fill(0.0);
         (self.drift, self.stage_speed) = (0.0, 0.0);
-        result?;
-        let mut stats = ContactStats::default();
-        let bx = self.box_at(0.0);
-        self.accumulate_forces(&bx, 0.0, &mut stats)?;
-        Ok(stats.max_overlap)
+        result
     }
 
     /// Draws random centres (overlaps allowed, as in the paper) and uniform random orientations
@@ -916,6 +909,20 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         strain: f64,
         obs: &mut O,
     ) -> Result<(), Error> {
+        self.forces_then_velocities(bx, strain, obs, false)
+            .map(|_| ())
+    }
+
+    /// [`Sim::accumulate_forces`]; with `velocities`, when the loop runs on the parallel
+    /// workers, they also turn their forces into velocities and the fastest particle is returned
+    /// (`None`: the caller computes the velocities).
+    fn forces_then_velocities<O: PairObserver>(
+        &mut self,
+        bx: &LeesEdwards,
+        strain: f64,
+        obs: &mut O,
+        velocities: bool,
+    ) -> Result<Option<Fastest>, Error> {
         let kernel = self.kernel;
         self.update_list(bx, strain)?;
         let n = self.n();
@@ -938,8 +945,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             limit,
         };
         if let (false, Some(exec)) = (O::ACTIVE, self.par) {
-            return parallel::evaluate(exec, &pl, None, fx, fy, tau)
-                .map(|_| ())
+            let vel = velocities!(self);
+            let vel = velocities.then_some(&vel);
+            return parallel::evaluate(exec, &pl, vel, fx, fy, tau)
+                .map(|f| vel.map(|_| f))
                 .map_err(too_close);
         }
         fx.fill(0.0);
@@ -975,6 +984,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 }
             },
         )
+        .map(|()| None)
         .map_err(too_close)
     }
 
@@ -1003,33 +1013,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             particle: fastest,
             speed2,
             check,
-        } = match self.par {
-            Some(exec) if !O::ACTIVE => {
-                self.update_list(bx, strain)?;
-                let vel = velocities!(self);
-                let (row_start, nbrs) = self.list.rows();
-                let pl = PairLoop {
-                    kernel: self.kernel,
-                    bx: *bx,
-                    cols: self.cols.view(),
-                    row_start,
-                    nbrs,
-                    min_fraction: self.min_distance_fraction,
-                };
-                let (step, limit) = (self.header.step, self.overlap_limit);
-                let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
-                parallel::evaluate(exec, &pl, Some(&vel), fx, fy, tau).map_err(
-                    |(i, j, overlap)| Error::Overlap {
-                        step,
-                        i,
-                        j,
-                        overlap,
-                        limit,
-                    },
-                )?
-            }
-            _ => {
-                self.accumulate_forces(bx, strain, obs)?;
+        } = match self.forces_then_velocities(bx, strain, obs, true)? {
+            Some(f) => f,
+            None => {
                 let vel = velocities!(self);
                 let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
                 vel.apply::<K>(0, fx, fy, tau)
