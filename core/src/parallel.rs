@@ -12,10 +12,13 @@
 //!
 //! So every particle receives the same contributions, computed from the same (i, j) operands, in
 //! the same order (increasing index of the other particle) as in the serial loop: the same bits
-//! for any number of workers. The pairs across a range boundary are computed by both workers, and
-//! a worker reads the earlier rows' lists, which is cheap next to the contacts themselves. The
-//! particles are in spatial order, so few pairs cross. The core stays free of threads: the caller
-//! lends an [`Executor`] that runs the tasks, for instance on std threads.
+//! for any number of workers. The pairs across a range boundary are computed by both workers. A
+//! worker does not read every earlier row: at each list build a [`Split`] records, for each
+//! worker, a few ranges of earlier rows that cover all rows holding one of its particles. The
+//! particles are in spatial order, so few pairs cross and the ranges are short (the rows next to
+//! the boundary, and the first rows, which reach the last ones across the periodic boundary in
+//! y). The core stays free of threads: the caller lends an [`Executor`] that runs the tasks, for
+//! instance on std threads.
 
 use core::ops::Range;
 
@@ -261,11 +264,98 @@ pub fn for_chunks(
 /// One worker's share of the force loop: its particles' force (then velocity) columns.
 pub struct ForceTask<'t> {
     pub rows: Range<usize>,
+    /// Earlier rows that may hold pairs with these particles (see [`Split`]).
+    pub incoming: &'t [Range<usize>],
     pub fx: &'t mut [f64],
     pub fy: &'t mut [f64],
     /// Empty for kernels without torques.
     pub tau: &'t mut [f64],
     pub result: Result<Fastest, TooClose>,
+}
+
+/// Most ranges of earlier rows a worker reads; past it the last range is widened.
+pub const MAX_INCOMING: usize = 8;
+
+/// Earlier rows closer than this to a range are joined to it (fewer, slightly longer ranges).
+const INCOMING_GAP: usize = 64;
+
+/// The split of one list build over the workers: each worker's particles and the ranges of
+/// earlier rows that hold pairs with them (a superset: the pair loop still checks each j).
+#[derive(Clone, Debug)]
+pub struct Split {
+    /// The list build and the worker count the split was made for.
+    made_for: Option<(u64, usize)>,
+    bounds: [usize; MAX_WORKERS + 1],
+    incoming: [heapless::Vec<Range<usize>, MAX_INCOMING>; MAX_WORKERS],
+}
+
+impl Default for Split {
+    fn default() -> Self {
+        Split {
+            made_for: None,
+            bounds: [0; MAX_WORKERS + 1],
+            incoming: core::array::from_fn(|_| heapless::Vec::new()),
+        }
+    }
+}
+
+impl Split {
+    /// Makes the split for the list's rows unless it was made for this build (`build`, the
+    /// list's build count) and worker count already: one pass over the list per build.
+    pub fn update(&mut self, row_start: &[u32], nbrs: &[u32], workers: usize, build: u64) {
+        let workers = workers.clamp(1, MAX_WORKERS);
+        if self.made_for == Some((build, workers)) {
+            return;
+        }
+        self.made_for = Some((build, workers));
+        split_rows(row_start, workers, &mut self.bounds);
+        for v in self.incoming.iter_mut() {
+            v.clear();
+        }
+        let n = row_start.len() - 1;
+        let mut owner = 0;
+        for i in 0..n {
+            while i >= self.bounds[owner + 1] {
+                owner += 1;
+            }
+            let row = &nbrs[row_start[i] as usize..row_start[i + 1] as usize];
+            // The row is in increasing order: walk the later workers along it.
+            let mut w = owner;
+            for &j in row {
+                let j = j as usize;
+                if j < self.bounds[w + 1] {
+                    continue;
+                }
+                while j >= self.bounds[w + 1] {
+                    w += 1;
+                }
+                add_row(&mut self.incoming[w], i);
+            }
+        }
+    }
+
+    /// Worker w's particles.
+    pub fn rows(&self, w: usize) -> Range<usize> {
+        self.bounds[w]..self.bounds[w + 1]
+    }
+
+    /// The ranges of earlier rows that hold worker w's particles.
+    pub fn incoming(&self, w: usize) -> &[Range<usize>] {
+        &self.incoming[w]
+    }
+}
+
+/// Adds row i (at or after every range's rows) to a worker's incoming ranges.
+fn add_row(v: &mut heapless::Vec<Range<usize>, MAX_INCOMING>, i: usize) {
+    let full = v.is_full();
+    if let Some(last) = v.last_mut() {
+        if i < last.end + INCOMING_GAP || full {
+            last.end = i + 1;
+            return;
+        }
+    }
+    // Not full (checked above).
+    let _ = v.push(i..i + 1);
 }
 
 /// Splits particles 0..n into `workers` contiguous ranges of about equal work (listed pairs
@@ -287,9 +377,11 @@ pub fn split_rows(row_start: &[u32], workers: usize, bounds: &mut [usize; MAX_WO
 
 /// The elastic forces (and torques) of the listed contacts into fx, fy, tau, then, with `vel`,
 /// the velocities, split over the executor's workers: the same bits as the serial loops.
+/// `split` must have been updated for the pair loop's list and the executor's workers.
 pub fn evaluate<K: PairKernel>(
     exec: &dyn Executor,
     pl: &PairLoop<'_, K>,
+    split: &Split,
     vel: Option<&Velocities<'_>>,
     fx: &mut [f64],
     fy: &mut [f64],
@@ -297,19 +389,20 @@ pub fn evaluate<K: PairKernel>(
 ) -> Result<Fastest, TooClose> {
     let n = pl.cols.x.len();
     let workers = exec.workers().clamp(1, MAX_WORKERS);
-    let mut bounds = [0usize; MAX_WORKERS + 1];
-    split_rows(pl.row_start, workers, &mut bounds);
+    debug_assert_eq!(split.made_for.map(|m| m.1), Some(workers));
     let mut tasks: heapless::Vec<Task<'_>, MAX_WORKERS> = heapless::Vec::new();
     let (mut fx_rest, mut fy_rest, mut tau_rest) = (&mut fx[..n], &mut fy[..n], &mut tau[..n]);
     for w in 0..workers {
-        let len = bounds[w + 1] - bounds[w];
+        let rows = split.rows(w);
+        let len = rows.len();
         let (a, b) = core::mem::take(&mut fx_rest).split_at_mut(len);
         let (c, d) = core::mem::take(&mut fy_rest).split_at_mut(len);
         let (e, g) = core::mem::take(&mut tau_rest).split_at_mut(len);
         (fx_rest, fy_rest, tau_rest) = (b, d, g);
         // Capacity MAX_WORKERS holds the at most MAX_WORKERS tasks.
         let _ = tasks.push(Task::Forces(ForceTask {
-            rows: bounds[w]..bounds[w + 1],
+            rows,
+            incoming: split.incoming(w),
             fx: a,
             fy: c,
             tau: e,
@@ -339,13 +432,18 @@ fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &m
     fy.fill(0.0);
     tau.fill(0.0);
     let own = |j: usize| j >= a && j < b;
-    let earlier = pl.for_rows(0..a, own, |_, j, _, c| {
-        fx[j - a] -= c.force.x;
-        fy[j - a] -= c.force.y;
-        if K::TORQUES {
-            tau[j - a] += c.torque_j;
-        }
-    });
+    let mut earlier = Ok(());
+    for rows in t.incoming {
+        earlier = earlier.and_then(|()| {
+            pl.for_rows(rows.clone(), own, |_, j, _, c| {
+                fx[j - a] -= c.force.x;
+                fy[j - a] -= c.force.y;
+                if K::TORQUES {
+                    tau[j - a] += c.torque_j;
+                }
+            })
+        });
+    }
     let result = earlier.and_then(|()| {
         pl.for_rows(
             a..b,
@@ -370,4 +468,87 @@ fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &m
         Some(v) => v.apply::<K>(a, fx, fy, tau),
         None => Fastest::default(),
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A half list (j > i in increasing order per row) from a little generator.
+    fn list(n: usize, seed: u64, far: usize) -> ([u32; 2001], [u32; 20000]) {
+        let (mut row_start, mut nbrs) = ([0u32; 2001], [0u32; 20000]);
+        let mut state = seed;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as usize
+        };
+        let mut len = 0;
+        for i in 0..n {
+            row_start[i] = len as u32;
+            let mut j = i;
+            for _ in 0..next() % 6 {
+                // Mostly near neighbours, some far ones (the periodic wrap).
+                j += if next() % far == 0 {
+                    1 + next() % n
+                } else {
+                    1 + next() % 40
+                };
+                if j >= n {
+                    break;
+                }
+                nbrs[len] = j as u32;
+                len += 1;
+            }
+        }
+        row_start[n] = len as u32;
+        (row_start, nbrs)
+    }
+
+    #[test]
+    fn incoming_ranges_cover_every_earlier_row_with_a_pair_of_the_worker() {
+        let n = 2000;
+        let mut widened = false;
+        for (seed, far) in [(1, 1_000_000), (2, 50), (3, 7)] {
+            let (row_start, nbrs) = list(n, seed, far);
+            let (row_start, nbrs) = (&row_start[..=n], &nbrs[..]);
+            for workers in 1..=MAX_WORKERS {
+                let mut split = Split::default();
+                split.update(row_start, nbrs, workers, 1);
+                assert_eq!(split.rows(0).start, 0);
+                assert_eq!(split.rows(workers - 1).end, n);
+                for w in 0..workers {
+                    let own = split.rows(w);
+                    let inc = split.incoming(w);
+                    widened |= inc.len() == MAX_INCOMING;
+                    assert!(inc.windows(2).all(|p| p[0].end < p[1].start));
+                    assert!(inc.last().is_none_or(|r| r.end <= own.start));
+                    for i in 0..own.start {
+                        let row = &nbrs[row_start[i] as usize..row_start[i + 1] as usize];
+                        if row.iter().any(|&j| own.contains(&(j as usize))) {
+                            assert!(
+                                inc.iter().any(|r| r.contains(&i)),
+                                "seed {seed}, {workers} workers: row {i} of worker {w} missed"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        assert!(widened, "some worker's ranges were widened at the capacity");
+    }
+
+    #[test]
+    fn a_split_is_remade_only_for_a_new_build_or_worker_count() {
+        let (row_start, nbrs) = list(2000, 4, 30);
+        let mut split = Split::default();
+        split.update(&row_start[..=2000], &nbrs, 4, 7);
+        let before = split.rows(1);
+        // A different list under the same build number is not looked at.
+        split.update(&[0, 0], &[], 4, 7);
+        assert_eq!(split.rows(1), before);
+        split.update(&[0, 0], &[], 4, 8);
+        assert_eq!(split.rows(3), 0..1);
+    }
 }

@@ -19,7 +19,7 @@ use crate::neighbours::{ListSettings, NeighbourList};
 use crate::observe::{
     ContactStats, Nematic, NoObserver, Pair, PairObserver, Sample, CROSSING_FRACTION,
 };
-use crate::parallel::{self, Executor, Fastest, PairLoop, Velocities};
+use crate::parallel::{self, Executor, Fastest, PairLoop, Split, Velocities};
 use crate::rotation::{rotate, rotate_columns, rotation_factors};
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
@@ -227,6 +227,8 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     built_in_step: bool,
     /// The workers of the parallel force and velocity loops, when lent.
     par: Option<&'a dyn Executor>,
+    /// The parallel loop's split of the current list over the workers.
+    split: Split,
     _scheme: PhantomData<S>,
 }
 
@@ -429,6 +431,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             step_dt: params.dt,
             built_in_step: false,
             par: None,
+            split: Split::default(),
             _scheme: PhantomData,
         })
     }
@@ -927,6 +930,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.update_list(bx, strain)?;
         let n = self.n();
         let (row_start, nbrs) = self.list.rows();
+        if let (false, Some(exec)) = (O::ACTIVE, self.par) {
+            self.split
+                .update(row_start, nbrs, exec.workers(), self.list.builds());
+        }
         let pl = PairLoop {
             kernel,
             bx: *bx,
@@ -947,7 +954,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         if let (false, Some(exec)) = (O::ACTIVE, self.par) {
             let vel = velocities!(self);
             let vel = velocities.then_some(&vel);
-            return parallel::evaluate(exec, &pl, vel, fx, fy, tau)
+            return parallel::evaluate(exec, &pl, &self.split, vel, fx, fy, tau)
                 .map(|f| vel.map(|_| f))
                 .map_err(too_close);
         }

@@ -30,6 +30,8 @@ pub struct BenchRow {
     /// The fastest and slowest of the timed stretches (ns per particle-step).
     pub spread: (f64, f64),
     pub bytes_per_particle: f64,
+    /// Neighbour list builds per 1000 timed steps.
+    pub builds_per_kstep: f64,
 }
 
 fn scene(n: usize, alpha: f64, integrator: &str, rate: f64) -> Scene {
@@ -79,7 +81,7 @@ pub fn measure(
     let mut bufs = Buffers::for_scene(s).map_err(|e| explain(&e, s))?;
     bufs.set_threads(w.threads);
     let bytes = bufs.layout.bytes_per_particle();
-    let (mut times, steps) = with_engine(s, &mut bufs, Start::Fresh, |e| {
+    let (mut times, steps, builds) = with_engine(s, &mut bufs, Start::Fresh, |e| {
         let err = |x| explain(&x, s);
         e.steps(warmup).map_err(err)?;
         // Steps per stretch: from a short probe, enough for `seconds`.
@@ -89,12 +91,15 @@ pub fn measure(
         let per_step = t.elapsed().as_secs_f64() / probe as f64;
         let steps = ((seconds / per_step).ceil() as u64).max(100);
         let mut times = Vec::new();
+        let builds = e.list_builds();
         for _ in 0..repeats.max(1) {
             let t = Instant::now();
             e.steps(steps).map_err(err)?;
             times.push(t.elapsed().as_secs_f64() * 1e9 / (steps as f64 * n as f64));
         }
-        Ok::<_, String>((times, steps))
+        let builds =
+            (e.list_builds() - builds) as f64 * 1000.0 / (steps * times.len() as u64) as f64;
+        Ok::<_, String>((times, steps, builds))
     })
     .map_err(|e| explain(&e, s))??;
     times.sort_by(f64::total_cmp);
@@ -108,6 +113,7 @@ pub fn measure(
         particle_steps_per_second: 1e9 / ns,
         spread: (times[0], times[times.len() - 1]),
         bytes_per_particle: bytes,
+        builds_per_kstep: builds,
     })
 }
 
@@ -115,7 +121,7 @@ pub fn measure(
 /// thread) and, for rows on several threads, the speed-up over the same workload on one.
 pub fn table(rows: &[BenchRow], repeats: usize) -> String {
     let mut s = format!(
-        "| workload | N | threads | ns per particle-step (median of {repeats}) | range | particle-steps/s | vs disks N = 1024 | thread speed-up | bytes per particle |\n|---|---|---|---|---|---|---|---|---|\n"
+        "| workload | N | threads | ns per particle-step (median of {repeats}) | range | particle-steps/s | vs disks N = 1024 | thread speed-up | bytes per particle | list builds per 1000 steps |\n|---|---|---|---|---|---|---|---|---|---|\n"
     );
     let base = rows.first().map(|r| r.ns_per_particle_step);
     for r in rows {
@@ -129,7 +135,7 @@ pub fn table(rows: &[BenchRow], repeats: usize) -> String {
             });
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {:.1} - {:.1} | {:.3e} | {} | {} | {:.0} |",
+            "| {} | {} | {} | {:.1} | {:.1} - {:.1} | {:.3e} | {} | {} | {:.0} | {:.2} |",
             r.name,
             r.n,
             r.threads,
@@ -139,7 +145,8 @@ pub fn table(rows: &[BenchRow], repeats: usize) -> String {
             r.particle_steps_per_second,
             relative,
             speedup,
-            r.bytes_per_particle
+            r.bytes_per_particle,
+            r.builds_per_kstep
         );
     }
     s

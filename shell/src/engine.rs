@@ -13,7 +13,7 @@ use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
 use crate::scene::{Composition, Integrator, Scene};
-use crate::threads::Threads;
+use crate::threads::{Pool, Threads};
 
 /// What the drivers need of a simulation, whatever its kernel and scheme.
 pub trait Engine {
@@ -118,7 +118,7 @@ pub struct Buffers {
     pub lists: Vec<u32>,
     pub layout: Layout,
     /// Threads of the force and velocity loops.
-    pub threads: Threads,
+    pub threads: Pool,
 }
 
 /// The reach of the kernel a scene uses, for sizing the lists.
@@ -207,14 +207,16 @@ impl Buffers {
             scratch: vec![0.0; layout.scratch],
             lists: vec![0; layout.lists],
             layout,
-            threads: Threads(1),
+            threads: Pool::new(Threads(1)),
         })
     }
 
-    /// Splits the force and velocity loops over `threads` std threads (results are the same
-    /// bits; no memory is added).
+    /// Splits the force and velocity loops over `threads` threads, started here and kept
+    /// until the buffers are dropped (results are the same bits; no particle memory is added).
     pub fn set_threads(&mut self, threads: Threads) {
-        self.threads = threads;
+        if self.threads.threads() != threads {
+            self.threads = Pool::new(threads);
+        }
     }
 }
 
@@ -293,7 +295,7 @@ pub fn with_engine<R>(
         if S::ADAPTIVE {
             sim.set_adaptive(adaptive.0, adaptive.1)?;
         }
-        if bufs.threads.0 > 1 {
+        if bufs.threads.threads().0 > 1 {
             sim.set_parallel(&bufs.threads)?;
         }
         if start == Start::Fresh {
