@@ -96,6 +96,9 @@ impl PairKernel for Disk {
     }
 }
 
+/// Pairs whose lower bound of the spine distance exceeds d by this factor cannot touch.
+const SEPARATION_MARGIN: f64 = 1.0 + 1e-9;
+
 /// Spherocylinders of asphericity alpha: spine length A = alpha D.
 #[derive(Clone, Copy, Debug)]
 pub struct Spherocylinder {
@@ -125,6 +128,17 @@ impl PairKernel for Spherocylinder {
         let (hi, hj) = (self.half_alpha * di, self.half_alpha * dj);
         let reach = hi + hj + d;
         if dr.dot(dr) >= reach * reach {
+            return None;
+        }
+        // A cheap lower bound of the spine distance rejects most listed pairs before the closest
+        // points: spine i lies on its own line, spine j's points are |dr x u_i| -+ h_j |u_i x u_j|
+        // from that line (and the same with i and j swapped). The margin keeps every pair whose
+        // computed distance could be below d, so no contact is ever dropped by rounding.
+        let sin = ui.perp_dot(uj).abs();
+        let off_i = ui.perp_dot(dr).abs() - hj * sin;
+        let off_j = uj.perp_dot(dr).abs() - hi * sin;
+        let bound = if off_i > off_j { off_i } else { off_j };
+        if bound >= d * SEPARATION_MARGIN {
             return None;
         }
         let c = spine_closest_points(dr, ui, hi, uj, hj);
@@ -192,6 +206,41 @@ mod tests {
         assert_eq!(c.r, 0.0);
         assert_eq!(c.force, DVec2::ZERO);
         assert!(c.torque_i == 0.0 && c.torque_j == 0.0);
+    }
+
+    #[test]
+    fn the_cheap_distance_bound_drops_no_touching_pair() {
+        // Pairs within reach on a grid of offsets and angles, many of them just touching or
+        // just apart: the kernel with its bound finds every contact the full spine distance
+        // finds, with the same bits.
+        for alpha in [0.001, 0.5, 1.0, 3.0] {
+            let k = Spherocylinder::new(alpha);
+            let (di, dj) = (1.0, 1.4);
+            let (hi, hj, d) = (k.half_alpha * di, k.half_alpha * dj, 0.5 * (di + dj));
+            let (mut touching, mut apart) = (0, 0);
+            for a in 0..48 {
+                for b in 0..48 {
+                    let ui = DVec2::from_angle(a as f64 * 0.1309);
+                    let uj = DVec2::from_angle(b as f64 * 0.0654 + 0.01);
+                    for step in 0..400 {
+                        let dir = DVec2::from_angle(step as f64 * 0.0157);
+                        let dr = dir * (k.reach(di, dj) * (step % 20) as f64 / 19.0);
+                        let c = spine_closest_points(dr, ui, hi, uj, hj);
+                        let w = closest_separation(dr, ui, uj, c);
+                        let full = k.contact(dr, ui, uj, di, dj);
+                        if w.dot(w) < d * d && dr.dot(dr) < k.reach(di, dj) * k.reach(di, dj) {
+                            touching += 1;
+                            let got = full.expect("a touching pair is kept");
+                            assert_eq!(got.r.to_bits(), libm::sqrt(w.dot(w)).to_bits());
+                        } else {
+                            apart += 1;
+                            assert!(full.is_none());
+                        }
+                    }
+                }
+            }
+            assert!(touching > 1000 && apart > 1000, "{touching} {apart}");
+        }
     }
 
     #[test]
