@@ -1,7 +1,7 @@
 //! Deterministic threads (DESIGN.md rule 2): the force and velocity loops split over 2, 3 or 4
 //! std threads give the same bits as the serial loops, for disks and for rods (forces and
-//! torques), through list rebuilds, observed and unobserved steps; their errors are the serial
-//! loops'.
+//! torques), through list rebuilds, observed and unobserved steps, in simple and pure shear;
+//! their errors are the serial loops'.
 
 use shearsim::engine::{with_engine, Buffers, Start};
 use shearsim::scene::Scene;
@@ -49,6 +49,22 @@ fn threads_give_the_serial_bits() {
             assert_eq!(b, builds);
             assert!(a.iter().zip(&a1).all(|(x, y)| x.to_bits() == y.to_bits()));
         }
+    }
+}
+
+#[test]
+fn threads_give_the_serial_bits_in_a_deforming_box() {
+    // Pure shear: the list's exact displacement check (split over the threads) measures against
+    // the box's stretch, and the cells are laid out afresh at each build.
+    let s = Scene::from_toml(
+        "[particles]\nn = 1500\nalpha = 0.5\nphi = 0.86\n[flow]\nkind = \"pure_shear\"\n\
+         rate = 5e-3\naspect = 2.0\n[run]\nseed = 3\nsteps = 400\nintegrator = \"heun\"\n",
+    )
+    .unwrap();
+    let (h1, builds, _) = run(&s, 1);
+    assert!(builds >= 2, "the list was rebuilt ({builds} builds)");
+    for threads in [2, 3] {
+        assert_eq!(run(&s, threads).0, h1, "{threads} threads: state differs");
     }
 }
 

@@ -182,8 +182,22 @@ impl<'a> NeighbourList<'a> {
         strain: f64,
         bound: f64,
     ) -> bool {
+        match self.quick_answer(bx, strain, bound) {
+            Some(answer) => answer,
+            None => {
+                let m2 = self.largest_deviation2(cols, bx, strain, 0..cols.x.len());
+                self.answer(bx, strain, m2)
+            }
+        }
+    }
+
+    /// [`NeighbourList::needs_rebuild`] when it is decided without looking at the particles
+    /// (an invalid list, or a `bound` that keeps every unlisted pair apart); `None`: the exact
+    /// check is needed, [`NeighbourList::largest_deviation2`] over all particles, then
+    /// [`NeighbourList::answer`].
+    pub fn quick_answer(&self, bx: &LeesEdwards, strain: f64, bound: f64) -> Option<bool> {
         if !self.valid {
-            return true;
+            return Some(true);
         }
         // The deviation from the affinely advected reference grows by at most the flow's
         // gradient times the displacement: m <= bound (1 + |dg|).
@@ -197,16 +211,38 @@ impl<'a> NeighbourList<'a> {
             2.0 * m * (1.0 + dg) + dg * self.reach_max < self.settings.skin
         };
         if safe {
-            return false;
+            Some(false)
+        } else {
+            None
         }
+    }
+
+    /// The largest squared deviation of the particles `range` from their affinely moved
+    /// positions at the build. A maximum: split over ranges it gives the same number.
+    pub fn largest_deviation2(
+        &self,
+        cols: &Columns<'_>,
+        bx: &LeesEdwards,
+        strain: f64,
+        range: core::ops::Range<usize>,
+    ) -> f64 {
+        let (x0, y0) = (&self.x0[range.clone()], &self.y0[range.clone()]);
+        let (x, y) = (&cols.x[range.clone()], &cols.y[range]);
+        let mut m2: f64 = 0.0;
         if self.settings.deforming {
-            return self.needs_rebuild_deformed(cols, bx);
+            let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
+            for i in 0..x.len() {
+                let (dx, dy) = bx.separation(x0[i] * fx, y0[i] * fy, x[i], y[i]);
+                let d2 = dx * dx + dy * dy;
+                if d2 > m2 {
+                    m2 = d2;
+                }
+            }
+            return m2;
         }
         let dg = strain - self.strain0;
-        let mut m2: f64 = 0.0;
-        for i in 0..cols.x.len() {
-            let y0 = self.y0[i];
-            let (mut dx, dy) = bx.separation(self.x0[i] + dg * y0, y0, cols.x[i], cols.y[i]);
+        for i in 0..x.len() {
+            let (mut dx, dy) = bx.separation(x0[i] + dg * y0[i], y0[i], x[i], y[i]);
             // The affinely advected reference point may sit outside the box: reduce once more.
             if dx > bx.half_lx {
                 dx -= bx.lx;
@@ -218,27 +254,23 @@ impl<'a> NeighbourList<'a> {
                 m2 = d2;
             }
         }
-        let m = libm::sqrt(m2);
-        let dg = dg.abs();
-        // The comparison is false for NaN displacements; those are caught by the stability check.
-        2.0 * m * (1.0 + dg) + dg * self.reach_max >= self.settings.skin
+        m2
     }
 
-    /// The rebuild rule of a deforming box (see the module text).
-    fn needs_rebuild_deformed(&self, cols: &Columns<'_>, bx: &LeesEdwards) -> bool {
-        let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
-        let mut m2: f64 = 0.0;
-        for i in 0..cols.x.len() {
-            let (dx, dy) = bx.separation(self.x0[i] * fx, self.y0[i] * fy, cols.x[i], cols.y[i]);
-            let d2 = dx * dx + dy * dy;
-            if d2 > m2 {
-                m2 = d2;
-            }
-        }
+    /// The exact check's answer from the largest squared deviation of all particles.
+    pub fn answer(&self, bx: &LeesEdwards, strain: f64, m2: f64) -> bool {
         let m = libm::sqrt(m2);
-        let smin = if fx < fy { fx } else { fy };
         let skin = self.settings.skin;
-        2.0 * m + (self.reach_max + skin) * (1.0 - smin) >= skin
+        // The comparisons are false for NaN displacements; those are caught by the stability
+        // check.
+        if self.settings.deforming {
+            let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
+            let smin = if fx < fy { fx } else { fy };
+            2.0 * m + (self.reach_max + skin) * (1.0 - smin) >= skin
+        } else {
+            let dg = (strain - self.strain0).abs();
+            2.0 * m * (1.0 + dg) + dg * self.reach_max >= skin
+        }
     }
 
     /// Sorts the particles into cells (counting sort, members in increasing index within each

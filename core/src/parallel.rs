@@ -201,6 +201,41 @@ impl Executor for Serial {
 pub enum Task<'t> {
     Forces(ForceTask<'t>),
     Update(Chunk<'t>),
+    /// A maximum over particles `.0`, written to `.1`.
+    Largest(Range<usize>, f64),
+}
+
+/// The largest of `f(range)` over contiguous ranges of particles 0..n, one per worker. `f` must
+/// be a maximum over its range's particles that ignores NaN, so that any split gives the same
+/// number (a maximum does not depend on the grouping).
+pub fn largest(
+    exec: Option<&dyn Executor>,
+    n: usize,
+    f: &(dyn Fn(Range<usize>) -> f64 + Sync),
+) -> f64 {
+    let workers = exec.map_or(1, |e| e.workers().clamp(1, MAX_WORKERS));
+    let Some(exec) = exec.filter(|_| workers > 1) else {
+        return f(0..n);
+    };
+    let mut tasks: heapless::Vec<Task<'_>, MAX_WORKERS> = heapless::Vec::new();
+    for w in 0..workers {
+        // Capacity MAX_WORKERS holds the at most MAX_WORKERS tasks.
+        let _ = tasks.push(Task::Largest(n * w / workers..n * (w + 1) / workers, 0.0));
+    }
+    exec.run(&mut tasks, &|t| {
+        if let Task::Largest(r, m) = t {
+            *m = f(r.clone());
+        }
+    });
+    let mut m = 0.0;
+    for t in tasks.iter() {
+        if let Task::Largest(_, v) = t {
+            if *v > m {
+                m = *v;
+            }
+        }
+    }
+    m
 }
 
 /// One worker's share of the state update: its particles' state columns.

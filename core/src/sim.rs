@@ -896,7 +896,17 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         // The positions of this stage are at most 2 dt (largest stage speed so far in this
         // step) from where the step began (stage positions go back and forth within a step).
         let bound = self.drift + 2.0 * self.step_dt * self.stage_speed;
-        if self.list.needs_rebuild(&cols, bx, strain, bound) {
+        let rebuild = match self.list.quick_answer(bx, strain, bound) {
+            Some(answer) => answer,
+            None => {
+                // The exact check, split over the workers (a maximum: the same number).
+                let list = &self.list;
+                let deviation = |r| list.largest_deviation2(&cols, bx, strain, r);
+                let m2 = parallel::largest(self.par, cols.x.len(), &deviation);
+                self.list.answer(bx, strain, m2)
+            }
+        };
+        if rebuild {
             self.list
                 .build(&cols, bx, strain, |a, b| kernel.reach(a, b))?;
             self.drift = 0.0;
