@@ -889,7 +889,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         result.map(|()| steps)
     }
 
-    /// Rebuilds the neighbour list when the positions may have left it incomplete.
+    /// Rebuilds the neighbour list when the positions may have left it incomplete. Kept out of
+    /// the force loop's function: inlined there, it changed how the pair loop was compiled and
+    /// made Heun steps 1.6x slower.
+    #[inline(never)]
     fn update_list(&mut self, bx: &LeesEdwards, strain: f64) -> Result<(), Error> {
         let kernel = self.kernel;
         let cols = self.cols.view();
