@@ -188,7 +188,8 @@ fn worker(shared: &Shared, k: usize) {
     }
 }
 
-/// Waits, also while the calling thread unwinds, until every pool thread is done with the phase.
+/// Waits, also while the calling thread unwinds, until every pool thread is done with the phase,
+/// then frees the pool for the next phase.
 struct WaitForPool<'p>(&'p Shared, usize);
 
 impl Drop for WaitForPool<'_> {
@@ -203,6 +204,7 @@ impl Drop for WaitForPool<'_> {
                 std::thread::yield_now();
             }
         }
+        self.0.busy.store(false, SeqCst);
     }
 }
 
@@ -216,7 +218,10 @@ impl Executor for Pool {
             return;
         }
         let sh = &*self.shared;
-        if self.handles.is_empty() || sh.busy.swap(true, SeqCst) {
+        // The pool runs one task per thread; more tasks, or a second caller at the same time,
+        // go to scoped threads.
+        let fits = tasks.len() <= self.handles.len() + 1;
+        if self.handles.is_empty() || !fits || sh.busy.swap(true, SeqCst) {
             let (first, rest) = tasks.split_first_mut().expect("not empty");
             return std::thread::scope(|s| {
                 for t in rest {
@@ -240,7 +245,6 @@ impl Executor for Pool {
         // SAFETY: task 0 is the calling thread's; the pool threads take tasks 1.. only.
         f(unsafe { &mut *ptr });
         drop(wait);
-        sh.busy.store(false, SeqCst);
         if sh.panicked.load(SeqCst) {
             resume_unwind(Box::new("a pool thread's task panicked"));
         }
@@ -315,5 +319,19 @@ mod tests {
         );
         phase(&pool, &mut cols, &|c| c.x[0] += 10.0);
         assert_eq!(cols, vec![[11.0], [11.0], [10.0]]);
+        // The calling thread's own task (0) panics: it waits for the others, and the pool is
+        // free again afterwards.
+        let caught = std::panic::catch_unwind(AssertUnwindSafe(|| {
+            phase(&pool, &mut cols, &|c| {
+                if c.first == 0 {
+                    panic!("task 0 fails");
+                }
+                c.x[0] += 1.0;
+            })
+        }));
+        assert!(caught.is_err());
+        assert!(!pool.shared.busy.load(SeqCst));
+        phase(&pool, &mut cols, &|c| c.x[0] += 100.0);
+        assert_eq!(cols, vec![[111.0], [112.0], [111.0]]);
     }
 }
