@@ -171,30 +171,12 @@ impl<'a> NeighbourList<'a> {
         (self.row_start, self.nbrs)
     }
 
-    /// Whether the list must be rebuilt before forces are computed at these positions.
-    /// `bound` is an upper bound of every particle's non-affine displacement since the build
-    /// (infinity when unknown): when even that bound keeps every unlisted pair apart, the exact
-    /// check over all particles is skipped. It never changes the answer, only its cost.
-    pub fn needs_rebuild(
-        &self,
-        cols: &Columns<'_>,
-        bx: &LeesEdwards,
-        strain: f64,
-        bound: f64,
-    ) -> bool {
-        match self.quick_answer(bx, strain, bound) {
-            Some(answer) => answer,
-            None => {
-                let m2 = self.largest_deviation2(cols, bx, strain, 0..cols.x.len());
-                self.answer(bx, strain, m2)
-            }
-        }
-    }
-
-    /// [`NeighbourList::needs_rebuild`] when it is decided without looking at the particles
-    /// (an invalid list, or a `bound` that keeps every unlisted pair apart); `None`: the exact
-    /// check is needed, [`NeighbourList::largest_deviation2`] over all particles, then
-    /// [`NeighbourList::answer`].
+    /// Whether the list must be rebuilt before forces are computed at these positions, when
+    /// that is decided without looking at the particles: an invalid list, or a `bound` (an upper
+    /// bound of every particle's non-affine displacement since the build, infinity when
+    /// unknown) that keeps every unlisted pair apart. `None`: the exact check is needed,
+    /// [`NeighbourList::largest_deviation2`] over all particles, then
+    /// [`NeighbourList::answer`]. The bound never changes the answer, only its cost.
     pub fn quick_answer(&self, bx: &LeesEdwards, strain: f64, bound: f64) -> Option<bool> {
         if !self.valid {
             return Some(true);

@@ -192,8 +192,8 @@ fn worker(shared: &Shared, k: usize) {
 /// then frees the pool for the next phase.
 struct WaitForPool<'p>(&'p Shared, usize);
 
-impl Drop for WaitForPool<'_> {
-    fn drop(&mut self) {
+impl WaitForPool<'_> {
+    fn wait(&self) {
         let mut spins = 0u32;
         while self.0.done.load(SeqCst) < self.1 {
             // More threads than cores: let the pool's threads run.
@@ -204,6 +204,22 @@ impl Drop for WaitForPool<'_> {
                 std::thread::yield_now();
             }
         }
+    }
+
+    /// Waits, then frees the pool: whether a pool thread's task panicked (read before another
+    /// phase can reset it).
+    fn finish(self) -> bool {
+        self.wait();
+        let panicked = self.0.panicked.load(SeqCst);
+        self.0.busy.store(false, SeqCst);
+        std::mem::forget(self);
+        panicked
+    }
+}
+
+impl Drop for WaitForPool<'_> {
+    fn drop(&mut self) {
+        self.wait();
         self.0.busy.store(false, SeqCst);
     }
 }
@@ -244,8 +260,7 @@ impl Executor for Pool {
         publish(sh);
         // SAFETY: task 0 is the calling thread's; the pool threads take tasks 1.. only.
         f(unsafe { &mut *ptr });
-        drop(wait);
-        if sh.panicked.load(SeqCst) {
+        if wait.finish() {
             resume_unwind(Box::new("a pool thread's task panicked"));
         }
     }
@@ -256,7 +271,7 @@ mod tests {
     use super::*;
     use shearsim_core::parallel::Chunk;
 
-    /// One phase: task k adds k + 1 to its own column, `times` times over.
+    /// One phase over one task per column: `f` on each task's one-element column.
     fn phase(pool: &Pool, cols: &mut [[f64; 1]], f: &(dyn Fn(&mut Chunk<'_>) + Sync)) {
         let mut spare: Vec<[[f64; 1]; 4]> = vec![[[0.0]; 4]; cols.len()];
         let mut tasks: Vec<Task<'_>> = cols
