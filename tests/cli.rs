@@ -300,7 +300,7 @@ fn a_file_system_too_small_for_the_run_is_refused_before_it_starts() {
         eprintln!("SKIPPED: cannot mount a small tmpfs here (needs root and mount)");
         return;
     }
-    let _guard = Mounted(dir.clone());
+    let _guard = Mounted(dir.to_path_buf());
     let scene = workspace().join("fixtures/scenes/quick.toml");
     let out = shearsim(&["run"], &scene, &dir.join("q"));
     assert!(!out.status.success());

@@ -29,7 +29,7 @@ fn orders_and_outputs_on_a_dilute_sheared_system() {
         reference_dt: None,
         tolerances: vec![1e-5, 1e-6, 1e-7, 1e-8],
         repeats: 3,
-        out: out.clone(),
+        out: out.to_path_buf(),
     };
     let c = converge(&scene, &opts).unwrap();
     assert_eq!(c.rows.len(), 16);

@@ -39,7 +39,7 @@ fn the_map_brackets_a_stable_dt_for_every_integrator() {
         gdot: 1e-3,
         steps: 500,
         seed: 2,
-        out: out.clone(),
+        out: out.to_path_buf(),
     };
     let (rows, files) = stability_map(&o).unwrap();
     assert_eq!(rows.len(), 6);
