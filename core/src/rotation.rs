@@ -3,9 +3,11 @@
 //! e^{i phi} is replaced by its [3/3] Pade approximant P(i phi) / P(-i phi) with
 //! P(z) = 1 + z/2 + z^2/10 + z^3/120. For real phi the denominator is the conjugate of the
 //! numerator, so the factor has modulus one exactly and its angle is phi + O(phi^7): far below
-//! the error of any integrator for the per-step angles of a run (|phi| << 1). Only + - * / sqrt
-//! are used, so the result is bit-reproducible. The vector is renormalised after the rotation so
-//! that rounding cannot make |u| drift over 10^10 steps.
+//! the error of any integrator for the per-step angles of a run (|phi| << 1). The factor equals
+//! P(i phi)^2 / |P(i phi)|^2, and the vector is renormalised after the rotation (so that rounding
+//! cannot make |u| drift over 10^10 steps), so the code turns it by P(i phi)^2 and lets the
+//! renormalisation remove the positive |P|^2: the same direction, two divisions fewer. Only
+//! + - * / sqrt are used, so the result is bit-reproducible.
 
 use crate::lanes::F2;
 
@@ -16,14 +18,14 @@ pub fn rotate(ux: f64, uy: f64, phi: f64) -> (f64, f64) {
     apply_rotation(ux, uy, c, s)
 }
 
-/// The cosine and sine of the Pade rotation by `phi` (what [`rotate`] uses).
+/// The cosine and sine of the Pade rotation by `phi` times |P(i phi)|^2 (what [`rotate`] uses;
+/// [`apply_rotation`] renormalises).
 #[inline(always)]
 pub fn rotation_factors(phi: f64) -> (f64, f64) {
     let phi2 = phi * phi;
     let pr = 1.0 - phi2 * (1.0 / 10.0);
     let pi = phi * (0.5 - phi2 * (1.0 / 120.0));
-    let m = pr * pr + pi * pi;
-    ((pr * pr - pi * pi) / m, (2.0 * pr * pi) / m)
+    (pr * pr - pi * pi, 2.0 * pr * pi)
 }
 
 /// Rotates (ux, uy) by the factors of [`rotation_factors`] and renormalises: [`rotate`] when
@@ -32,8 +34,8 @@ pub fn rotation_factors(phi: f64) -> (f64, f64) {
 pub fn apply_rotation(ux: f64, uy: f64, c: f64, s: f64) -> (f64, f64) {
     let rx = c * ux - s * uy;
     let ry = s * ux + c * uy;
-    let norm = libm::sqrt(rx * rx + ry * ry);
-    (rx / norm, ry / norm)
+    let inv = 1.0 / libm::sqrt(rx * rx + ry * ry);
+    (rx * inv, ry * inv)
 }
 
 /// [`rotation_factors`] of two angles at once (the same bits in each lane).
@@ -42,8 +44,7 @@ fn rotation_factors2(phi: F2) -> (F2, F2) {
     let phi2 = phi * phi;
     let pr = F2::splat(1.0) - phi2 * F2::splat(1.0 / 10.0);
     let pi = phi * (F2::splat(0.5) - phi2 * F2::splat(1.0 / 120.0));
-    let m = pr * pr + pi * pi;
-    ((pr * pr - pi * pi) / m, (F2::splat(2.0) * pr * pi) / m)
+    (pr * pr - pi * pi, F2::splat(2.0) * pr * pi)
 }
 
 /// [`apply_rotation`] of two vectors at once.
@@ -51,8 +52,8 @@ fn rotation_factors2(phi: F2) -> (F2, F2) {
 fn apply_rotation2(ux: F2, uy: F2, c: F2, s: F2) -> (F2, F2) {
     let rx = c * ux - s * uy;
     let ry = s * ux + c * uy;
-    let norm = (rx * rx + ry * ry).sqrt();
-    (rx / norm, ry / norm)
+    let inv = F2::splat(1.0) / (rx * rx + ry * ry).sqrt();
+    (rx * inv, ry * inv)
 }
 
 /// Turns every vector in place: (ux[i], uy[i]) = rotate(ux[i], uy[i], phi(i)), angle[i] += phi(i),
