@@ -6,7 +6,7 @@
 //! the error of any integrator for the per-step angles of a run (|phi| << 1). The factor equals
 //! P(i phi)^2 / |P(i phi)|^2, and the vector is renormalised after the rotation (so that rounding
 //! cannot make |u| drift over 10^10 steps), so the code turns it by P(i phi)^2 and lets the
-//! renormalisation remove the positive |P|^2: the same direction, two divisions fewer. Only
+//! renormalisation remove the positive |P|^2: the same direction, three divisions fewer. Only
 //! + - * / sqrt are used, so the result is bit-reproducible.
 
 use crate::lanes::F2;
