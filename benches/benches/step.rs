@@ -61,7 +61,7 @@ fn rebuild(c: &mut Criterion) {
         g.throughput(Throughput::Elements(n as u64));
         g.bench_function(format!("disks_n{n}"), |b| {
             b.iter(|| {
-                list.build(&cols, &bx, strain, |a, b| Disk.reach(a, b))
+                list.build(&cols, &bx, strain, |a, b| Disk.reach(a, b), None)
                     .unwrap()
             })
         });

@@ -14,16 +14,23 @@
 //! 2 m (1 + |dg|) + |dg| reach >= skin (the affine flow shears each pair by dg times its height,
 //! and only pairs within reach + 2m in height can come into contact).
 //!
+//! With an executor the rows are built by its workers, each into its share of the pair buffer;
+//! the shares are then moved together in order, so the list is the serial one for any number of
+//! workers (a share too small for its rows falls back to the serial build).
+//!
 //! In pure shear the box itself deforms: cells are laid out afresh for the box of each build, and
 //! displacements are measured against the affine stretch A = diag(L_x/L_x0, L_y/L_y0) since the
 //! build. A pair's separation is then at least s_min |d_0| - 2 m (s_min the smaller stretch), so
 //! a pair outside reach + skin at the build can be inside reach only if
 //! 2 m + (reach + skin)(1 - s_min) >= skin.
 
+use core::ops::Range;
+
 use heapless::Vec as FixedVec;
 
 use crate::error::Error;
 use crate::lees_edwards::LeesEdwards;
+use crate::parallel::{Executor, RowTask, Task, MAX_WORKERS};
 use crate::state::Columns;
 
 /// Settings of the neighbour list (from the scene). None of them changes any result bit.
@@ -320,51 +327,78 @@ impl<'a> NeighbourList<'a> {
         Ok((ncs, ncy))
     }
 
-    /// Builds the cell list and the half neighbour list for the positions in `cols`.
-    pub fn build<F: Fn(f64, f64) -> f64>(
+    /// Builds the cell list and the half neighbour list for the positions in `cols`; with an
+    /// executor, the rows are built by its workers (the same list for any number of workers).
+    pub fn build<F: Fn(f64, f64) -> f64 + Sync>(
         &mut self,
         cols: &Columns<'_>,
         bx: &LeesEdwards,
         strain: f64,
         reach: F,
+        exec: Option<&dyn Executor>,
     ) -> Result<(), Error> {
         self.valid = false;
         let n = cols.x.len();
         let (lx, ly) = (bx.lx, bx.ly);
         let (ncs, ncy) = self.bin(cols, bx)?;
-        let starts = &self.cell_start[..ncs * ncy + 1];
-        let cap = self.nbrs.len();
         let skin = self.settings.skin;
-        let mut count = 0usize;
-        for i in 0..n {
-            let c = self.row_start[i] as usize;
-            self.row_start[i] = count as u32;
-            let row_begin = count;
-            let (ci_y, ci_s) = (c / ncs, c % ncs);
-            let (xi, yi, di) = (cols.x[i], cols.y[i], cols.diameter[i]);
-            for cy in stencil(ci_y, ncy) {
-                for cs in stencil(ci_s, ncs) {
-                    let cell = cy * ncs + cs;
-                    let (a, b) = (starts[cell] as usize, starts[cell + 1] as usize);
-                    for &j in &self.cell_members[a..b] {
-                        let j = j as usize;
-                        if j <= i {
-                            continue;
-                        }
-                        let (dx, dy) = bx.separation(xi, yi, cols.x[j], cols.y[j]);
-                        let r = reach(di, cols.diameter[j]) + skin;
-                        if dx * dx + dy * dy < r * r {
-                            if count < cap {
-                                self.nbrs[count] = j as u32;
-                            }
-                            count += 1;
-                        }
-                    }
+        let grid = Grid::of(self.cell_start, self.cell_members, ncs, ncy, skin);
+        let cap = self.nbrs.len();
+        let workers = exec.map_or(1, |e| e.workers().clamp(1, MAX_WORKERS));
+        // Worker w builds rows a..b into its share of the pair buffer, proportional to its share
+        // of the particles; the shares are then moved together in order. One worker, or a share
+        // that overflows, is the serial build (the same list, or its capacity error).
+        let mut count = 0;
+        let mut done = false;
+        if let Some(exec) = exec.filter(|_| workers > 1 && n >= MIN_PARALLEL_BUILD) {
+            let mut tasks: FixedVec<Task<'_>, MAX_WORKERS> = FixedVec::new();
+            let (mut rows_rest, mut pairs_rest) = (&mut self.row_start[..n], &mut *self.nbrs);
+            for w in 0..workers {
+                let (a, b) = (n * w / workers, n * (w + 1) / workers);
+                let share = cap * (w + 1) / workers - cap * w / workers;
+                let (r, r1) = core::mem::take(&mut rows_rest).split_at_mut(b - a);
+                let (q, q1) = core::mem::take(&mut pairs_rest).split_at_mut(share);
+                (rows_rest, pairs_rest) = (r1, q1);
+                // Capacity MAX_WORKERS holds the at most MAX_WORKERS tasks.
+                let _ = tasks.push(Task::Rows(RowTask {
+                    rows: a..b,
+                    row_start: r,
+                    pairs: q,
+                    count: 0,
+                }));
+            }
+            exec.run(&mut tasks, &|t| {
+                if let Task::Rows(t) = t {
+                    t.count = grid.rows(cols, bx, &reach, t.rows.clone(), t.row_start, t.pairs);
+                }
+            });
+            let mut shares: FixedVec<(usize, usize, usize), MAX_WORKERS> = FixedVec::new();
+            let mut fits = true;
+            for (w, t) in tasks.iter().enumerate() {
+                if let Task::Rows(t) = t {
+                    fits &= t.count <= t.pairs.len();
+                    let _ = shares.push((t.rows.start, cap * w / workers, t.count));
                 }
             }
-            if count <= cap {
-                insertion_sort(&mut self.nbrs[row_begin..count]);
+            drop(tasks);
+            if fits {
+                for (k, &(a, from, len)) in shares.iter().enumerate() {
+                    let b = shares.get(k + 1).map_or(n, |s| s.0);
+                    self.nbrs.copy_within(from..from + len, count);
+                    for r in &mut self.row_start[a..b] {
+                        *r += count as u32;
+                    }
+                    count += len;
+                }
+                done = true;
+            } else {
+                // The failed shares overwrote the cells kept in row_start: bin again.
+                self.bin(cols, bx)?;
             }
+        }
+        if !done {
+            let grid = Grid::of(self.cell_start, self.cell_members, ncs, ncy, skin);
+            count = grid.rows(cols, bx, &reach, 0..n, &mut self.row_start[..n], self.nbrs);
         }
         self.row_start[n] = count as u32;
         if count > cap {
@@ -381,6 +415,78 @@ impl<'a> NeighbourList<'a> {
         self.valid = true;
         self.builds += 1;
         Ok(())
+    }
+}
+
+/// Fewest particles for which the rows are built by several workers.
+const MIN_PARALLEL_BUILD: usize = 1024;
+
+/// The binned cells, read by every worker of a build.
+struct Grid<'g> {
+    ncs: usize,
+    ncy: usize,
+    starts: &'g [u32],
+    members: &'g [u32],
+    skin: f64,
+}
+
+impl<'g> Grid<'g> {
+    fn of(starts: &'g [u32], members: &'g [u32], ncs: usize, ncy: usize, skin: f64) -> Self {
+        Grid {
+            ncs,
+            ncy,
+            starts: &starts[..ncs * ncy + 1],
+            members,
+            skin,
+        }
+    }
+
+    /// Builds rows `rows` into `pairs` from its start: `row_start[k]` holds the cell of particle
+    /// rows.start + k on entry and the offset of its row in `pairs` on return. Returns the
+    /// number of entries; past the length of `pairs` they are counted, not written.
+    fn rows<F: Fn(f64, f64) -> f64>(
+        &self,
+        cols: &Columns<'_>,
+        bx: &LeesEdwards,
+        reach: &F,
+        rows: Range<usize>,
+        row_start: &mut [u32],
+        pairs: &mut [u32],
+    ) -> usize {
+        let (ncs, ncy) = (self.ncs, self.ncy);
+        let cap = pairs.len();
+        let mut count = 0usize;
+        for (k, i) in rows.enumerate() {
+            let c = row_start[k] as usize;
+            row_start[k] = count as u32;
+            let row_begin = count;
+            let (ci_y, ci_s) = (c / ncs, c % ncs);
+            let (xi, yi, di) = (cols.x[i], cols.y[i], cols.diameter[i]);
+            for cy in stencil(ci_y, ncy) {
+                for cs in stencil(ci_s, ncs) {
+                    let cell = cy * ncs + cs;
+                    let (a, b) = (self.starts[cell] as usize, self.starts[cell + 1] as usize);
+                    for &j in &self.members[a..b] {
+                        let j = j as usize;
+                        if j <= i {
+                            continue;
+                        }
+                        let (dx, dy) = bx.separation(xi, yi, cols.x[j], cols.y[j]);
+                        let r = reach(di, cols.diameter[j]) + self.skin;
+                        if dx * dx + dy * dy < r * r {
+                            if count < cap {
+                                pairs[count] = j as u32;
+                            }
+                            count += 1;
+                        }
+                    }
+                }
+            }
+            if count <= cap {
+                insertion_sort(&mut pairs[row_begin..count]);
+            }
+        }
+        count
     }
 }
 
@@ -406,6 +512,85 @@ mod tests {
         assert_eq!(stencil(0, 1).as_slice(), &[0]);
         assert_eq!(stencil(1, 2).len(), 2);
         assert_eq!(stencil(0, 5).as_slice(), &[4, 0, 1]);
+    }
+
+    const N: usize = 3000;
+    const CAP: usize = 8 * N;
+
+    /// The rows and pairs of a built list, and its number of pairs.
+    type Built = ([u32; N + 1], [u32; CAP], usize);
+
+    /// Builds the list of N random disks (diameters 1 and 1.4, packing about 0.8, in a box
+    /// sheared by offset 0.3) with `cap` pair slots, on `workers` serial workers.
+    fn built(cap: usize, workers: usize) -> Result<Built, Error> {
+        use crate::parallel::Serial;
+        use crate::state::ColumnsMut;
+        let n = N;
+        let l = libm::sqrt(n as f64 * 0.25 * core::f64::consts::PI * 1.48 / 0.8);
+        let mut arena = [0.0; 6 * N];
+        let cols = ColumnsMut::split(&mut arena, n).unwrap();
+        let mut state = 7u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for i in 0..n {
+            // In index order along y, as the spatial sort leaves them.
+            cols.y[i] = (i as f64 + next()) / n as f64 * l - 0.5 * l;
+            cols.x[i] = (next() - 0.5) * l;
+            cols.diameter[i] = if i % 2 == 0 { 1.0 } else { 1.4 };
+        }
+        let bx = LeesEdwards::new(l, 0.3);
+        let (mut x0, mut y0, mut members) = ([0.0; N], [0.0; N], [0u32; N]);
+        let (mut cells, mut row_start, mut nbrs) = ([0u32; 4096], [0u32; N + 1], [0u32; CAP]);
+        let settings = ListSettings {
+            skin: 0.3,
+            min_cell: 0.0,
+            shear_factor: 1.5,
+            deforming: false,
+        };
+        let mut list = NeighbourList::new(
+            &mut x0,
+            &mut y0,
+            &mut cells,
+            &mut members,
+            &mut row_start,
+            &mut nbrs[..cap],
+            settings,
+            1.4,
+        )?;
+        let view = cols.view();
+        list.build(
+            &view,
+            &bx,
+            0.0,
+            |a, b| 0.5 * (a + b),
+            Some(&Serial(workers)),
+        )?;
+        let len = row_start[n] as usize;
+        // Slots past the list are not part of it.
+        nbrs[len..].fill(0);
+        Ok((row_start, nbrs, len))
+    }
+
+    #[test]
+    fn every_split_of_a_build_gives_the_serial_list() {
+        let serial = built(CAP, 1).unwrap();
+        let len = serial.2;
+        // About three pairs per particle: a list that is neither empty nor trivially equal.
+        assert!(len > 2 * N && len < 6 * N, "{len} pairs");
+        for w in 2..=MAX_WORKERS {
+            assert!(built(CAP, w).unwrap() == serial, "{w} workers");
+        }
+        // Room for the whole list but not for every worker's share: the serial build takes over.
+        assert!(built(len + 3, 4).unwrap() == serial);
+        // Too little room in total: the serial build's error, naming the pairs needed.
+        match built(len - 1, 4) {
+            Err(Error::Capacity { have, need, .. }) => assert_eq!((have, need), (len - 1, len)),
+            other => panic!("expected a capacity error, got {:?}", other.map(|b| b.2)),
+        }
     }
 
     #[test]

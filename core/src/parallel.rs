@@ -203,6 +203,16 @@ pub enum Task<'t> {
     Update(Chunk<'t>),
     /// A maximum over particles `.0`, written to `.1`.
     Largest(Range<usize>, f64),
+    Rows(RowTask<'t>),
+}
+
+/// One worker's share of a neighbour-list build: its particles' rows, written into its share
+/// of the pair buffer (`count` entries, which may exceed the share: then none past it is written).
+pub struct RowTask<'t> {
+    pub rows: Range<usize>,
+    pub row_start: &'t mut [u32],
+    pub pairs: &'t mut [u32],
+    pub count: usize,
 }
 
 /// The largest of `f(range)` over contiguous ranges of particles 0..n, one per worker. `f` must

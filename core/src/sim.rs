@@ -795,8 +795,13 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let strain = self.header.strain;
         self.list.invalidate();
         let kernel = self.kernel;
-        self.list
-            .build(&self.cols.view(), &bx, strain, |a, b| kernel.reach(a, b))?;
+        self.list.build(
+            &self.cols.view(),
+            &bx,
+            strain,
+            |a, b| kernel.reach(a, b),
+            self.par,
+        )?;
         self.vx.fill(0.0);
         let mut crossings = 0usize;
         let cols = self.cols.view();
@@ -911,7 +916,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         };
         if rebuild {
             self.list
-                .build(&cols, bx, strain, |a, b| kernel.reach(a, b))?;
+                .build(&cols, bx, strain, |a, b| kernel.reach(a, b), self.par)?;
             self.drift = 0.0;
             self.built_in_step = true;
         }
