@@ -81,7 +81,7 @@ impl PairKernel for Disk {
         let r = libm::sqrt(r2);
         let force = if r > CROSSING_FRACTION * d {
             // n = (r_i - r_j)/r = -dr/r.
-            dr * (-(K_E / d) * (1.0 - r / d) / r)
+            dr * -push(r, d)
         } else {
             DVec2::ZERO
         };
@@ -94,6 +94,15 @@ impl PairKernel for Disk {
             arm_i: DVec2::ZERO,
         })
     }
+}
+
+/// The force per unit separation of a contact at distance r < d: |F| / r with
+/// |F| = (k_e / d)(1 - r/d) (MODEL.md), written as k_e (d - r) / (d^2 r). That costs one
+/// division where the literal form costs three, and d - r is exact for r >= d/2 (Sterbenz),
+/// while 1 - r/d first rounds r/d and then cancels: small overlaps keep more digits.
+#[inline(always)]
+fn push(r: f64, d: f64) -> f64 {
+    K_E * (d - r) / (d * d * r)
 }
 
 /// Pairs whose lower bound of the spine distance exceeds d by this factor cannot touch.
@@ -159,7 +168,7 @@ impl PairKernel for Spherocylinder {
                 arm_i,
             });
         }
-        let force = w * ((K_E / d) * (1.0 - r / d) / r);
+        let force = w * push(r, d);
         // tau_i = (p_i - r_i) x F, tau_j = (p_j - r_j) x (-F).
         let torque_i = arm_i.x * force.y - arm_i.y * force.x;
         let arm_j = uj * c.t;
@@ -190,6 +199,27 @@ mod tests {
         assert_eq!(a.torque_i, 0.0);
         assert_eq!(a.torque_j, 0.0);
         assert!((a.energy() - b.energy()).abs() < 1e-16);
+    }
+
+    #[test]
+    fn the_force_stays_linear_in_the_overlap_down_to_tiny_overlaps() {
+        // |F| = k_e (d - r) / d^2: with d - r exact (Sterbenz, r >= d/2) the kernel keeps
+        // that ratio to a few ulp at any overlap. The form (k_e / d)(1 - r/d) would lose
+        // ulp(1) / (overlap fraction) of it: 1e-4 at an overlap of 1e-12 d.
+        let k = Spherocylinder::new(0.001);
+        for (di, dj) in [(1.0, 1.0), (1.0, 1.4), (1.4, 1.4)] {
+            let d: f64 = 0.5 * (di + dj);
+            for fraction in [1e-2, 1e-5, 1e-8, 1e-10, 1e-12, 1e-14] {
+                let r = d * (1.0 - fraction);
+                let dr = DVec2::new(0.0, r);
+                let (u, v) = (DVec2::X, DVec2::X);
+                for c in [Disk.contact(dr, u, v, di, dj), k.contact(dr, u, v, di, dj)] {
+                    let c = c.expect("an overlapping pair");
+                    let ratio = c.force.length() / (d - c.r) * d * d / K_E;
+                    assert!((ratio - 1.0).abs() < 1e-14, "{fraction}: {ratio}");
+                }
+            }
+        }
     }
 
     #[test]
