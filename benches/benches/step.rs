@@ -40,6 +40,7 @@ fn rebuild(c: &mut Criterion) {
         let (mut x0, mut y0) = (vec![0.0; n], vec![0.0; n]);
         let (mut starts, mut members, mut rows) = (vec![0; cells + 1], vec![0; n], vec![0; n + 1]);
         let mut nbrs = vec![0; bufs.layout.neighbour_capacity];
+        let mut advance = vec![0; bufs.layout.neighbour_capacity];
         let settings = ListSettings {
             skin: s.neighbours.skin,
             min_cell: 0.0,
@@ -53,6 +54,7 @@ fn rebuild(c: &mut Criterion) {
             &mut members,
             &mut rows,
             &mut nbrs,
+            &mut advance,
             settings,
             1.4,
         )

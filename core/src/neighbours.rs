@@ -14,6 +14,13 @@
 //! 2 m (1 + |dg|) + |dg| reach >= skin (the affine flow shears each pair by dg times its height,
 //! and only pairs within reach + 2m in height can come into contact).
 //!
+//! Next to the rows the list keeps one byte per entry, the step from that entry's row to the next
+//! entry's row ([`NeighbourList::advance`]), so the pair loop can walk all entries in one flat
+//! loop without a loop per row. The end of a short row of varying length is a branch that is hard
+//! to predict once N is large: with a loop per row the disk step cost 18 ns per particle-step at
+//! N = 1024 and 28 to 33 from N = 4096 to 262144, with the flat loop 18 and 26 to 29 (README,
+//! Performance).
+//!
 //! With an executor the rows are built by its workers, each into its share of the pair buffer;
 //! the shares are then moved together in order, so the list is the serial one for any number of
 //! workers (a share too small for its rows falls back to the serial build).
@@ -54,6 +61,7 @@ pub struct NeighbourList<'a> {
     cell_members: &'a mut [u32],
     row_start: &'a mut [u32],
     nbrs: &'a mut [u32],
+    advance: &'a mut [u8],
     settings: ListSettings,
     /// Largest pair reach (centre distance at which any two particles can touch).
     reach_max: f64,
@@ -88,6 +96,7 @@ impl<'a> NeighbourList<'a> {
         cell_members: &'a mut [u32],
         row_start: &'a mut [u32],
         nbrs: &'a mut [u32],
+        advance: &'a mut [u8],
         settings: ListSettings,
         reach_max: f64,
     ) -> Result<Self, Error> {
@@ -96,6 +105,7 @@ impl<'a> NeighbourList<'a> {
             ("neighbour list y0", y0.len(), n),
             ("cell members", cell_members.len(), n),
             ("neighbour row starts", row_start.len(), n + 1),
+            ("neighbour row steps", advance.len(), nbrs.len()),
         ] {
             if have != need {
                 return Err(Error::BufferLength { which, have, need });
@@ -129,6 +139,7 @@ impl<'a> NeighbourList<'a> {
             cell_members,
             row_start,
             nbrs,
+            advance,
             settings,
             reach_max,
             strain0: 0.0,
@@ -176,6 +187,12 @@ impl<'a> NeighbourList<'a> {
     /// `nbrs[row_start[i]..row_start[i + 1]]`, sorted increasingly.
     pub fn rows(&self) -> (&[u32], &[u32]) {
         (self.row_start, self.nbrs)
+    }
+
+    /// The row steps: with entry k in row i, entry k + 1 is in row i + `advance[k]`, or, where
+    /// that is [`u8::MAX`], in row i + 255 or a later one (the reader looks the row up).
+    pub fn advance(&self) -> &[u8] {
+        self.advance
     }
 
     /// Whether the list must be rebuilt before forces are computed at these positions, when
@@ -408,6 +425,7 @@ impl<'a> NeighbourList<'a> {
                 need: count,
             });
         }
+        fill_advance(&self.row_start[..=n], self.advance);
         self.x0.copy_from_slice(cols.x);
         self.y0.copy_from_slice(cols.y);
         self.strain0 = strain;
@@ -415,6 +433,28 @@ impl<'a> NeighbourList<'a> {
         self.valid = true;
         self.builds += 1;
         Ok(())
+    }
+}
+
+/// Writes the row steps of the entries of `row_start`'s rows (see [`NeighbourList::advance`]);
+/// the last entry's step is 0.
+pub fn fill_advance(row_start: &[u32], advance: &mut [u8]) {
+    let n = row_start.len() - 1;
+    // The last entry of the latest non-empty row, and that row.
+    let mut last: Option<(usize, usize)> = None;
+    for i in 0..n {
+        let (a, b) = (row_start[i] as usize, row_start[i + 1] as usize);
+        if a == b {
+            continue;
+        }
+        advance[a..b - 1].fill(0);
+        if let Some((k, row)) = last {
+            advance[k] = (i - row).min(u8::MAX as usize) as u8;
+        }
+        last = Some((b - 1, i));
+    }
+    if let Some((k, _)) = last {
+        advance[k] = 0;
     }
 }
 
@@ -545,6 +585,7 @@ mod tests {
         let bx = LeesEdwards::new(l, 0.3);
         let (mut x0, mut y0, mut members) = ([0.0; N], [0.0; N], [0u32; N]);
         let (mut cells, mut row_start, mut nbrs) = ([0u32; 4096], [0u32; N + 1], [0u32; CAP]);
+        let mut advance = [0u8; CAP];
         let settings = ListSettings {
             skin: 0.3,
             min_cell: 0.0,
@@ -558,6 +599,7 @@ mod tests {
             &mut members,
             &mut row_start,
             &mut nbrs[..cap],
+            &mut advance[..cap],
             settings,
             1.4,
         )?;

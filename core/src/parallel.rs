@@ -42,6 +42,8 @@ pub struct PairLoop<'c, K: PairKernel> {
     pub cols: Columns<'c>,
     pub row_start: &'c [u32],
     pub nbrs: &'c [u32],
+    /// The row steps of the entries ([`crate::neighbours::NeighbourList::advance`]).
+    pub advance: &'c [u8],
     /// Pairs with r below this fraction of d stop the loop.
     pub min_fraction: f64,
 }
@@ -67,25 +69,40 @@ impl<K: PairKernel> PairLoop<'_, K> {
             &c.uy[..n],
             &c.diameter[..n],
         );
-        for i in rows {
-            let (xi, yi, di) = (x[i], y[i], dia[i]);
-            let ui = DVec2::new(ux[i], uy[i]);
-            let row = &self.nbrs[self.row_start[i] as usize..self.row_start[i + 1] as usize];
-            for &j in row {
-                let j = j as usize;
-                // The list holds indices below n; this check lets the compiler drop the others.
-                assert!(j < n);
-                if !want(j) {
-                    continue;
-                }
-                let (dx, dy) = self.bx.separation(xi, yi, x[j], y[j]);
+        // One flat loop over the entries of the rows, the row carried along by the row steps:
+        // no loop per row, whose end is hard to predict (see the neighbours module).
+        let (p0, p1) = (
+            self.row_start[rows.start] as usize,
+            self.row_start[rows.end] as usize,
+        );
+        let (nbrs, advance) = (&self.nbrs[p0..p1], &self.advance[p0..p1]);
+        // The row of the first entry: the range's first non-empty row.
+        let mut i = rows.start;
+        while i < rows.end && self.row_start[i + 1] as usize <= p0 {
+            i += 1;
+        }
+        for (k, (&j, &step)) in nbrs.iter().zip(advance).enumerate() {
+            let j = j as usize;
+            // Rows and list entries are indices below n; this check lets the compiler drop the
+            // others.
+            assert!(i < n && j < n);
+            if want(j) {
+                let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
                 let dr = DVec2::new(dx, dy);
-                let uj = DVec2::new(ux[j], uy[j]);
-                if let Some(c) = self.kernel.contact(dr, ui, uj, di, dia[j]) {
+                let (ui, uj) = (DVec2::new(ux[i], uy[i]), DVec2::new(ux[j], uy[j]));
+                if let Some(c) = self.kernel.contact(dr, ui, uj, dia[i], dia[j]) {
                     if c.r < self.min_fraction * c.d {
                         return Err((i, j, c.overlap()));
                     }
                     f(i, j, dr, &c);
+                }
+            }
+            i += step as usize;
+            if step == u8::MAX {
+                // 255 or more empty rows: look up the row of the next entry.
+                let next = p0 + k + 1;
+                while i < n && self.row_start[i + 1] as usize <= next {
+                    i += 1;
                 }
             }
         }
@@ -582,6 +599,102 @@ mod tests {
             }
         }
         assert!(widened, "some worker's ranges were widened at the capacity");
+    }
+
+    /// A kernel under which every listed pair touches.
+    #[derive(Clone, Copy)]
+    struct Always;
+
+    impl PairKernel for Always {
+        const TORQUES: bool = false;
+        fn reach(&self, _: f64, _: f64) -> f64 {
+            1.0
+        }
+        fn contact(&self, _: DVec2, _: DVec2, _: DVec2, _: f64, _: f64) -> Option<Contact> {
+            Some(Contact {
+                force: DVec2::ZERO,
+                torque_i: 0.0,
+                torque_j: 0.0,
+                r: 1.0,
+                d: 1.0,
+                arm_i: DVec2::ZERO,
+            })
+        }
+    }
+
+    #[test]
+    fn the_flat_walk_shows_every_row_s_entries_in_order_across_long_empty_stretches() {
+        use crate::neighbours::fill_advance;
+        use crate::state::ColumnsMut;
+        let n = 2000;
+        let (mut row_start, mut nbrs) = list(n, 5, 30);
+        // Empty stretches of 254, 255, 256 and 600 rows (the row step saturates at 255), and
+        // the last rows empty.
+        for (from, len) in [(100, 254), (400, 255), (700, 256), (1000, 600), (1900, 100)] {
+            for i in from..from + len {
+                let cut = row_start[i + 1] - row_start[i];
+                nbrs.copy_within(
+                    row_start[i + 1] as usize..row_start[n] as usize,
+                    row_start[i] as usize,
+                );
+                for r in &mut row_start[i + 1..=n] {
+                    *r -= cut;
+                }
+            }
+        }
+        let (row_start, nbrs) = (&row_start[..=n], &nbrs[..row_start[n] as usize]);
+        let mut advance = [0u8; 20000];
+        let advance = &mut advance[..nbrs.len()];
+        fill_advance(row_start, advance);
+        let mut arena = [0.0; 6 * 2000];
+        let cols = ColumnsMut::split(&mut arena, n).unwrap();
+        let pl = PairLoop {
+            kernel: Always,
+            bx: LeesEdwards::new(100.0, 0.0),
+            cols: cols.view(),
+            row_start,
+            nbrs,
+            advance,
+            min_fraction: 0.0,
+        };
+        let ranges = [
+            0..n,
+            0..1,
+            99..355,
+            100..354,
+            353..356,
+            399..655,
+            650..1700,
+            1899..n,
+        ];
+        for rows in ranges {
+            for odd in [false, true] {
+                let want = |j: usize| !odd || j % 2 == 1;
+                let mut expected = [(0usize, 0usize); 20000];
+                let mut len = 0;
+                for i in rows.clone() {
+                    for &j in &nbrs[row_start[i] as usize..row_start[i + 1] as usize] {
+                        if want(j as usize) {
+                            expected[len] = (i, j as usize);
+                            len += 1;
+                        }
+                    }
+                }
+                let mut got = 0;
+                pl.for_rows(rows.clone(), want, |i, j, _, _| {
+                    assert_eq!((i, j), expected[got], "rows {rows:?}, entry {got}");
+                    got += 1;
+                })
+                .unwrap();
+                assert_eq!(got, len, "rows {rows:?}");
+            }
+        }
+        // The walk met saturated steps and a fair number of entries.
+        assert!(
+            advance.contains(&u8::MAX) && nbrs.len() > 500,
+            "{}",
+            nbrs.len()
+        );
     }
 
     #[test]

@@ -116,7 +116,11 @@ impl Layout {
             n,
             arena: crate::state::COLUMNS_2D.len() * n,
             scratch: cols * n,
-            lists: (max_cells + 1) + n + (n + 1) + neighbour_capacity,
+            lists: (max_cells + 1)
+                + n
+                + (n + 1)
+                + neighbour_capacity
+                + neighbour_capacity.div_ceil(4),
             max_cells,
             neighbour_capacity,
             contacts: 0,
@@ -372,7 +376,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (cell_start, rest) = split(lists, layout.max_cells + 1);
         let (cell_members, rest) = split(rest, n);
         let (row_start, rest) = split(rest, n + 1);
-        let (nbrs, contact_ij) = split(rest, layout.neighbour_capacity);
+        let (nbrs, rest) = split(rest, layout.neighbour_capacity);
+        // One byte per list entry, in u32 words.
+        let (advance, contact_ij) = split(rest, layout.neighbour_capacity.div_ceil(4));
+        let advance =
+            &mut bytemuck::cast_slice_mut::<u32, u8>(advance)[..layout.neighbour_capacity];
         let settings = ListSettings {
             skin: params.skin,
             min_cell: params.cell_size,
@@ -386,6 +394,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             cell_members,
             row_start,
             nbrs,
+            advance,
             settings,
             kernel.reach(dmax, dmax),
         )?;
@@ -958,6 +967,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             cols: self.cols.view(),
             row_start,
             nbrs,
+            advance: self.list.advance(),
             min_fraction: self.min_distance_fraction,
         };
         let (fx, fy, tau) = (&mut self.vx[..n], &mut self.vy[..n], &mut self.w[..n]);
