@@ -42,6 +42,12 @@ impl Contact {
         0.5 * K_E * x * x
     }
 
+    /// The force magnitude k_e (d - r) / d^2, in the form the kernels' force uses (`push`).
+    #[inline(always)]
+    pub fn magnitude(&self) -> f64 {
+        K_E * (self.d - self.r) / (self.d * self.d)
+    }
+
     /// Overlap 1 - r/d, in (0, 1].
     #[inline(always)]
     pub fn overlap(&self) -> f64 {

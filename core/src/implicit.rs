@@ -52,8 +52,7 @@ impl PairObserver for Recorder<'_> {
     fn contact(&mut self, pair: &Pair, c: &Contact) {
         let (i, j, dr) = (pair.i, pair.j, pair.dr);
         // Zero force: crossed spines or coincident centres, where the energy is flat (H = 0).
-        // |F| = k_e (d - r) / d^2, in the form the kernels use (contact.rs, push).
-        let f = crate::K_E * (c.d - c.r) / (c.d * c.d);
+        let f = c.magnitude();
         if c.force == DVec2::ZERO || f <= 0.0 {
             return;
         }
