@@ -1,7 +1,10 @@
 //! `step` does not allocate: a counting global allocator sees no allocation during steps,
-//! observed steps and neighbour-list rebuilds once the buffers exist.
+//! observed steps and neighbour-list rebuilds once the buffers exist. It counts on the stepping
+//! thread only: the test harness's own thread allocates now and then while a test runs (seen on
+//! a loaded machine, 2 runs in 40, before this was restricted).
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use shearsim_core::contact::Spherocylinder;
@@ -13,16 +16,28 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Whether this thread's allocations are counted (a const initialiser: reading it does not
+    /// allocate).
+    static COUNTED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTED.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    }
+}
+
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -49,6 +64,7 @@ fn stepping_allocates_nothing() {
     sim.step().unwrap();
     let builds = sim.list_builds();
     let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTED.with(|c| c.set(true));
     for k in 0..2000 {
         if k % 10 == 0 {
             std::hint::black_box(sim.step_observed().unwrap());
@@ -56,6 +72,7 @@ fn stepping_allocates_nothing() {
             sim.step().unwrap();
         }
     }
+    COUNTED.with(|c| c.set(false));
     let after = ALLOCATIONS.load(Ordering::SeqCst);
     let rebuilt = sim.list_builds() - builds;
     assert!(
