@@ -35,6 +35,16 @@ pub struct Contact {
 }
 
 impl Contact {
+    /// A pair that does not touch: no force, no torques, r = infinity.
+    pub const APART: Contact = Contact {
+        force: DVec2::ZERO,
+        torque_i: 0.0,
+        torque_j: 0.0,
+        r: f64::INFINITY,
+        d: 1.0,
+        arm_i: DVec2::ZERO,
+    };
+
     /// Elastic energy of the pair, (k_e/2)(1 - r/d)^2.
     #[inline(always)]
     pub fn energy(&self) -> f64 {
@@ -63,6 +73,18 @@ pub trait PairKernel: Copy + Sync {
     fn reach(&self, di: f64, dj: f64) -> f64;
     /// The contact, or `None` when the pair does not overlap.
     fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact>;
+    /// Whether the loops that only need forces evaluate every listed pair with
+    /// [`PairKernel::listed`], a kernel without a branch on the overlap, instead of skipping the
+    /// pairs [`PairKernel::contact`] rejects. Only a choice of speed: both give the same forces.
+    const BRANCH_FREE: bool = false;
+    /// The contact of a listed pair, or [`Contact::APART`]-like zero force and torques with
+    /// r >= d when it does not overlap: where [`PairKernel::contact`] gives a contact, the same
+    /// numbers. Loops add its force whether or not the pair touches (adding a zero leaves the
+    /// sums' bits unchanged).
+    #[inline(always)]
+    fn listed(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Contact {
+        self.contact(dr, ui, uj, di, dj).unwrap_or(Contact::APART)
+    }
 }
 
 /// Disks (alpha = 0): orientation-blind, no torque.
@@ -71,6 +93,11 @@ pub struct Disk;
 
 impl PairKernel for Disk {
     const TORQUES: bool = false;
+    /// Most listed disk pairs touch, and whether one does is a coin the branch predictor cannot
+    /// learn once N is past a few thousand: a square root and a division for the others cost
+    /// less than the mispredicted jumps (disks at N = 16384 took 26 ns per particle-step with
+    /// the branch, 20 without).
+    const BRANCH_FREE: bool = true;
 
     #[inline(always)]
     fn reach(&self, di: f64, dj: f64) -> f64 {
@@ -99,6 +126,30 @@ impl PairKernel for Disk {
             d,
             arm_i: DVec2::ZERO,
         })
+    }
+
+    /// [`Disk::contact`] computed for every pair, the force chosen rather than jumped to. For a
+    /// pair that does not touch, r = sqrt(r2) >= d (a correctly rounded square root of
+    /// d * d rounded is d), and the force is +-0.
+    #[inline(always)]
+    fn listed(&self, dr: DVec2, _ui: DVec2, _uj: DVec2, di: f64, dj: f64) -> Contact {
+        let d = 0.5 * (di + dj);
+        let r2 = dr.dot(dr);
+        let r = libm::sqrt(r2);
+        let k = push(r, d);
+        let k = if r2 < d * d && r > CROSSING_FRACTION * d {
+            -k
+        } else {
+            0.0
+        };
+        Contact {
+            force: dr * k,
+            torque_i: 0.0,
+            torque_j: 0.0,
+            r,
+            d,
+            arm_i: DVec2::ZERO,
+        }
     }
 }
 
@@ -225,6 +276,55 @@ mod tests {
                     assert!((ratio - 1.0).abs() < 1e-14, "{fraction}: {ratio}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn the_branch_free_disk_kernel_gives_the_contacts_bits_and_zero_force_when_apart() {
+        // Offsets around the contact distance of each type pair (just inside, exactly at it,
+        // just outside, far), coincident centres and a crossing-fraction pair.
+        for (di, dj) in [(1.0, 1.0), (1.0, 1.4), (1.4, 1.4)] {
+            let d: f64 = 0.5 * (di + dj);
+            let ring = (0..200).map(|k| {
+                let (th, r) = (0.1 * k as f64, d * (0.5 + 0.004 * k as f64));
+                DVec2::new(r * libm::cos(th), r * libm::sin(th))
+            });
+            let edges = [
+                d,
+                d * (1.0 - f64::EPSILON),
+                d * (1.0 + f64::EPSILON),
+                3.0 * d,
+            ]
+            .into_iter()
+            .flat_map(|r| [DVec2::new(r, 0.0), DVec2::new(0.0, -r)]);
+            let offsets = [DVec2::ZERO, DVec2::new(0.0, 1e-13 * d)]
+                .into_iter()
+                .chain(ring)
+                .chain(edges);
+            let (mut touching, mut apart) = (0, 0);
+            for dr in offsets {
+                let listed = Disk.listed(dr, DVec2::X, DVec2::Y, di, dj);
+                match Disk.contact(dr, DVec2::X, DVec2::Y, di, dj) {
+                    Some(c) => {
+                        touching += 1;
+                        assert_eq!(
+                            (listed.force.x.to_bits(), listed.force.y.to_bits()),
+                            (c.force.x.to_bits(), c.force.y.to_bits()),
+                            "{dr}"
+                        );
+                        assert_eq!((listed.r, listed.d), (c.r, c.d));
+                    }
+                    None => {
+                        apart += 1;
+                        assert!(listed.force.x == 0.0 && listed.force.y == 0.0, "{dr}");
+                        assert!(listed.r >= listed.d, "{dr}: r {} d {}", listed.r, d);
+                    }
+                }
+            }
+            assert!(
+                touching > 50 && apart > 50,
+                "{touching} touching, {apart} apart"
+            );
         }
     }
 

@@ -51,11 +51,14 @@ pub struct PairLoop<'c, K: PairKernel> {
 impl<K: PairKernel> PairLoop<'_, K> {
     /// Shows every listed overlapping pair (i, j) of the rows `rows` with `want(j)`, in order,
     /// to `f` with its minimum-image vector from i to j; stops at the first pair closer than the
-    /// overlap limit.
+    /// overlap limit. With `every_listed`, a kernel that is [`PairKernel::BRANCH_FREE`] shows
+    /// `f` every listed pair, those that do not touch with zero force (for loops that only add
+    /// forces).
     #[inline(always)]
     pub fn for_rows<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
         &self,
         rows: Range<usize>,
+        every_listed: bool,
         want: W,
         mut f: F,
     ) -> Result<(), TooClose> {
@@ -90,7 +93,12 @@ impl<K: PairKernel> PairLoop<'_, K> {
                 let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
                 let dr = DVec2::new(dx, dy);
                 let (ui, uj) = (DVec2::new(ux[i], uy[i]), DVec2::new(ux[j], uy[j]));
-                if let Some(c) = self.kernel.contact(dr, ui, uj, dia[i], dia[j]) {
+                let contact = if every_listed && K::BRANCH_FREE {
+                    Some(self.kernel.listed(dr, ui, uj, dia[i], dia[j]))
+                } else {
+                    self.kernel.contact(dr, ui, uj, dia[i], dia[j])
+                };
+                if let Some(c) = contact {
                     if c.r < self.min_fraction * c.d {
                         return Err((i, j, c.overlap()));
                     }
@@ -497,7 +505,7 @@ fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &m
     let mut earlier = Ok(());
     for rows in t.incoming {
         earlier = earlier.and_then(|()| {
-            pl.for_rows(rows.clone(), own, |_, j, _, c| {
+            pl.for_rows(rows.clone(), true, own, |_, j, _, c| {
                 fx[j - a] -= c.force.x;
                 fy[j - a] -= c.force.y;
                 if K::TORQUES {
@@ -509,6 +517,7 @@ fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &m
     let result = earlier.and_then(|()| {
         pl.for_rows(
             a..b,
+            true,
             |_| true,
             |i, j, _, c| {
                 fx[i - a] += c.force.x;
@@ -681,7 +690,7 @@ mod tests {
                     }
                 }
                 let mut got = 0;
-                pl.for_rows(rows.clone(), want, |i, j, _, _| {
+                pl.for_rows(rows.clone(), false, want, |i, j, _, _| {
                     assert_eq!((i, j), expected[got], "rows {rows:?}, entry {got}");
                     got += 1;
                 })

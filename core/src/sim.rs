@@ -995,6 +995,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (ux, uy, dia) = (pl.cols.ux, pl.cols.uy, pl.cols.diameter);
         pl.for_rows(
             0..n,
+            !O::ACTIVE,
             |_| true,
             |i, j, dr, c| {
                 fx[i] += c.force.x;
