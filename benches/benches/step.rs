@@ -159,8 +159,20 @@ fn kernels(c: &mut Criterion) {
         }
         acc
     }
+    // The form the unobserved disk loop uses: every listed pair, the force chosen, no branch.
+    fn run_listed<K: PairKernel>(k: K, pairs: &[(DVec2, DVec2, DVec2)]) -> f64 {
+        let mut acc = 0.0;
+        for &(dr, ui, uj) in pairs {
+            let c = k.listed(dr, ui, uj, 1.0, 1.4);
+            acc += c.force.x + c.torque_i;
+        }
+        acc
+    }
     g.bench_function("disk", |b| {
         b.iter_batched(|| (), |_| run(Disk, &pairs), BatchSize::SmallInput)
+    });
+    g.bench_function("disk_branch_free", |b| {
+        b.iter_batched(|| (), |_| run_listed(Disk, &pairs), BatchSize::SmallInput)
     });
     g.bench_function("spherocylinder_alpha1", |b| {
         b.iter_batched(
