@@ -333,14 +333,25 @@ fn bench_prints_the_standard_table() {
             "10",
             "--threads",
             "1,2",
+            "--rod-sizes",
+            "256",
         ])
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{text}");
     let rows: Vec<&str> = text.lines().filter(|l| l.starts_with("| ")).collect();
-    // Header, four workloads at N = 1024, and N = 256 on one and two threads.
-    assert_eq!(rows.len(), 7, "{text}");
+    // Header, four workloads at N = 1024, N = 256 on one and two threads, and the two rod
+    // shapes at N = 256.
+    assert_eq!(rows.len(), 9, "{text}");
+    assert!(
+        rows[7].starts_with("| alpha 0.001, Euler, N = 256 | 256 | 1 |"),
+        "{text}"
+    );
+    assert!(
+        rows[8].starts_with("| alpha 1, Euler, N = 256 | 256 | 1 |"),
+        "{text}"
+    );
     for r in &rows[1..] {
         let rate: f64 = r.split('|').nth(6).unwrap().trim().parse().unwrap();
         assert!(rate > 0.0, "{r}");

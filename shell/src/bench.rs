@@ -44,8 +44,13 @@ fn scene(n: usize, alpha: f64, integrator: &str, rate: f64) -> Scene {
 
 /// The standard set: the three particle shapes at N = 1024 with Euler (one force evaluation per
 /// step, so the rows compare the pair kernels), the paper's rods with its Heun integrator, then
-/// disks over N (the scaling check), each size with every thread count of `threads`.
-pub fn standard(sizes: &[usize], threads: &[usize]) -> Result<Vec<Workload>, String> {
+/// disks over N (the scaling check), each size with every thread count of `threads`, and the
+/// rods over `rod_sizes` (alpha 0.001 and 1, Euler, one thread).
+pub fn standard(
+    sizes: &[usize],
+    threads: &[usize],
+    rod_sizes: &[usize],
+) -> Result<Vec<Workload>, String> {
     let one = |name: &str, alpha: f64, integrator: &str| Workload {
         name: name.into(),
         scene: scene(1024, alpha, integrator, 1e-4),
@@ -63,6 +68,15 @@ pub fn standard(sizes: &[usize], threads: &[usize]) -> Result<Vec<Workload>, Str
                 name: format!("disks, Euler, N = {n}"),
                 scene: scene(n, 0.0, "euler", 1e-4),
                 threads: Threads::new(t)?,
+            });
+        }
+    }
+    for &n in rod_sizes {
+        for alpha in [0.001, 1.0] {
+            w.push(Workload {
+                name: format!("alpha {alpha}, Euler, N = {n}"),
+                scene: scene(n, alpha, "euler", 1e-4),
+                threads: Threads(1),
             });
         }
     }

@@ -125,6 +125,10 @@ struct BenchArgs {
     /// Thread counts of the disk scaling rows, comma separated (1 to 16 each).
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     threads: Vec<usize>,
+    /// Particle numbers of rod scaling rows (alpha 0.001 and alpha 1, Euler, one thread),
+    /// comma separated [default: none].
+    #[arg(long, value_delimiter = ',', value_name = "SIZES")]
+    rod_sizes: Vec<usize>,
 }
 
 #[derive(clap::Args)]
@@ -461,7 +465,7 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
         !cfg!(debug_assertions)
     );
     let mut rows = Vec::new();
-    for w in standard(&a.sizes, &a.threads)? {
+    for w in standard(&a.sizes, &a.threads, &a.rod_sizes)? {
         let r = measure(&w, a.warmup, a.seconds, a.repeats)?;
         eprintln!(
             "{}, {} thread(s): {:.1} ns per particle-step",
