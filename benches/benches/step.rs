@@ -6,9 +6,8 @@ use glam::DVec2;
 use shearsim::engine::{with_engine, Buffers, Start};
 use shearsim::scene::Scene;
 use shearsim::threads::Threads;
-use shearsim_core::contact::{Disk, PairKernel, PairLanes, Spherocylinder};
+use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
 use shearsim_core::distributions::{count_words, ContactAngles};
-use shearsim_core::lanes::F2;
 use shearsim_core::lees_edwards::LeesEdwards;
 use shearsim_core::neighbours::{ListSettings, NeighbourList};
 use shearsim_core::state::Columns;
@@ -160,40 +159,20 @@ fn kernels(c: &mut Criterion) {
         }
         acc
     }
-    // The form the unobserved loops use (disks at any N, rods from PairKernel::LANES_FROM):
-    // two listed pairs per evaluation, the forces chosen, no branch.
-    fn run_lanes<K: PairKernel>(k: K, pairs: &[(DVec2, DVec2, DVec2)]) -> f64 {
+    // The form the unobserved disk loop uses: every listed pair, the force chosen, no branch.
+    fn run_listed<K: PairKernel>(k: K, pairs: &[(DVec2, DVec2, DVec2)]) -> f64 {
         let mut acc = 0.0;
-        for two in pairs.chunks_exact(2) {
-            let ((a, ui_a, uj_a), (b, ui_b, uj_b)) = (two[0], two[1]);
-            let lanes = PairLanes {
-                dx: F2::new(a.x, b.x),
-                dy: F2::new(a.y, b.y),
-                uix: F2::new(ui_a.x, ui_b.x),
-                uiy: F2::new(ui_a.y, ui_b.y),
-                ujx: F2::new(uj_a.x, uj_b.x),
-                ujy: F2::new(uj_a.y, uj_b.y),
-                di: F2::splat(1.0),
-                dj: F2::splat(1.4),
-            };
-            for c in k.listed2(&lanes) {
-                acc += c.force.x + c.torque_i;
-            }
+        for &(dr, ui, uj) in pairs {
+            let c = k.listed(dr, ui, uj, 1.0, 1.4);
+            acc += c.force.x + c.torque_i;
         }
         acc
     }
     g.bench_function("disk", |b| {
         b.iter_batched(|| (), |_| run(Disk, &pairs), BatchSize::SmallInput)
     });
-    g.bench_function("disk_lanes", |b| {
-        b.iter_batched(|| (), |_| run_lanes(Disk, &pairs), BatchSize::SmallInput)
-    });
-    g.bench_function("spherocylinder_alpha1_lanes", |b| {
-        b.iter_batched(
-            || (),
-            |_| run_lanes(Spherocylinder::new(1.0), &pairs),
-            BatchSize::SmallInput,
-        )
+    g.bench_function("disk_branch_free", |b| {
+        b.iter_batched(|| (), |_| run_listed(Disk, &pairs), BatchSize::SmallInput)
     });
     g.bench_function("spherocylinder_alpha1", |b| {
         b.iter_batched(

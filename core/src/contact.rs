@@ -11,8 +11,7 @@
 
 use glam::DVec2;
 
-use crate::lanes::F2;
-use crate::spine_distance::{closest_separation, spine_closest_points, spine_closest_points2};
+use crate::spine_distance::{closest_separation, spine_closest_points};
 use crate::K_E;
 
 /// Spine distances at or below this fraction of d count as crossed spines (or coincident centres):
@@ -66,45 +65,6 @@ impl Contact {
     }
 }
 
-/// Two listed pairs, one per lane: the minimum-image vector from i to j, the orientations and
-/// the diameters.
-#[derive(Clone, Copy)]
-pub struct PairLanes {
-    pub dx: F2,
-    pub dy: F2,
-    pub uix: F2,
-    pub uiy: F2,
-    pub ujx: F2,
-    pub ujy: F2,
-    pub di: F2,
-    pub dj: F2,
-}
-
-/// The two contacts of a lane evaluation: force (fx, fy), torques, r (infinity where the pair
-/// does not touch), d and the arm of i.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn contacts2(fx: F2, fy: F2, ti: F2, tj: F2, r: F2, d: F2, ax: F2, ay: F2) -> [Contact; 2] {
-    let lane = |k: usize| {
-        let pick = |v: F2| if k == 0 { v.lanes().0 } else { v.lanes().1 };
-        Contact {
-            force: DVec2::new(pick(fx), pick(fy)),
-            torque_i: pick(ti),
-            torque_j: pick(tj),
-            r: pick(r),
-            d: pick(d),
-            arm_i: DVec2::new(pick(ax), pick(ay)),
-        }
-    };
-    [lane(0), lane(1)]
-}
-
-/// [`push`] in two lanes.
-#[inline(always)]
-fn push2(r: F2, d: F2) -> F2 {
-    F2::splat(K_E) * (d - r) / (d * d * r)
-}
-
 /// A pair interaction of the 2D engine. `dr` is the minimum-image vector from i to j.
 pub trait PairKernel: Copy + Sync {
     /// Whether contacts exert torques: false lets the dynamics skip the torque columns' use.
@@ -113,29 +73,17 @@ pub trait PairKernel: Copy + Sync {
     fn reach(&self, di: f64, dj: f64) -> f64;
     /// The contact, or `None` when the pair does not overlap.
     fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact>;
-    /// From this many particles on, the loops that only need forces evaluate the listed pairs
-    /// two at a time with [`PairKernel::listed2`], without a branch on the overlap, instead of
-    /// skipping the pairs [`PairKernel::contact`] rejects. Only a choice of speed: both give the
-    /// same forces. (Below some N the branch predictor learns a step's outcomes, which repeat
-    /// from step to step, and the branches win; see README, Performance.)
-    const LANES_FROM: usize = usize::MAX;
-    /// Two listed pairs, one per lane: for each, the contact of [`PairKernel::contact`] with the
-    /// same bits where that gives one, and zero force and torques with r >= d where it does not.
-    /// Loops add the force whether or not the pair touches (adding a zero leaves a sum's bits
-    /// unchanged).
+    /// Whether the loops that only need forces evaluate every listed pair with
+    /// [`PairKernel::listed`], a kernel without a branch on the overlap, instead of skipping the
+    /// pairs [`PairKernel::contact`] rejects. Only a choice of speed: both give the same forces.
+    const BRANCH_FREE: bool = false;
+    /// The contact of a listed pair, or [`Contact::APART`]-like zero force and torques with
+    /// r >= d when it does not overlap: where [`PairKernel::contact`] gives a contact, the same
+    /// numbers. Loops add its force whether or not the pair touches (adding a zero leaves the
+    /// sums' bits unchanged).
     #[inline(always)]
-    fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
-        let one = |k: usize| {
-            let lane = |v: F2| if k == 0 { v.lanes().0 } else { v.lanes().1 };
-            let (dr, ui, uj) = (
-                DVec2::new(lane(p.dx), lane(p.dy)),
-                DVec2::new(lane(p.uix), lane(p.uiy)),
-                DVec2::new(lane(p.ujx), lane(p.ujy)),
-            );
-            self.contact(dr, ui, uj, lane(p.di), lane(p.dj))
-                .unwrap_or(Contact::APART)
-        };
-        [one(0), one(1)]
+    fn listed(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Contact {
+        self.contact(dr, ui, uj, di, dj).unwrap_or(Contact::APART)
     }
 }
 
@@ -148,8 +96,8 @@ impl PairKernel for Disk {
     /// Most listed disk pairs touch, and whether one does is a coin the branch predictor cannot
     /// learn once N is past a few thousand: a square root and a division for the others cost
     /// less than the mispredicted jumps (disks at N = 16384 took 26 ns per particle-step with
-    /// the branch, 20 without), and at N = 1024 about the same.
-    const LANES_FROM: usize = 0;
+    /// the branch, 20 without).
+    const BRANCH_FREE: bool = true;
 
     #[inline(always)]
     fn reach(&self, di: f64, dj: f64) -> f64 {
@@ -180,23 +128,28 @@ impl PairKernel for Disk {
         })
     }
 
-    /// [`Disk::contact`] of two pairs, the force chosen rather than jumped to. For a pair that
-    /// does not touch the force is zero and r = infinity.
+    /// [`Disk::contact`] computed for every pair, the force chosen rather than jumped to. For a
+    /// pair that does not touch, r = sqrt(r2) >= d (a correctly rounded square root of
+    /// d * d rounded is d), and the force is +-0.
     #[inline(always)]
-    fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
-        let d = F2::splat(0.5) * (p.di + p.dj);
-        let r2 = p.dx * p.dx + p.dy * p.dy;
-        let r = r2.sqrt();
-        let k = -push2(r, d);
-        let touching = r2.ge(d * d).complement();
-        let pushes = touching.and(r.gt(F2::splat(CROSSING_FRACTION) * d));
-        let zero = F2::splat(0.0);
-        let (fx, fy) = (
-            F2::select(pushes, p.dx * k, zero),
-            F2::select(pushes, p.dy * k, zero),
-        );
-        let r = F2::select(touching, r, F2::splat(f64::INFINITY));
-        contacts2(fx, fy, zero, zero, r, d, zero, zero)
+    fn listed(&self, dr: DVec2, _ui: DVec2, _uj: DVec2, di: f64, dj: f64) -> Contact {
+        let d = 0.5 * (di + dj);
+        let r2 = dr.dot(dr);
+        let r = libm::sqrt(r2);
+        let k = push(r, d);
+        let k = if r2 < d * d && r > CROSSING_FRACTION * d {
+            -k
+        } else {
+            0.0
+        };
+        Contact {
+            force: dr * k,
+            torque_i: 0.0,
+            torque_j: 0.0,
+            r,
+            d,
+            arm_i: DVec2::ZERO,
+        }
     }
 }
 
@@ -229,11 +182,6 @@ impl Spherocylinder {
 
 impl PairKernel for Spherocylinder {
     const TORQUES: bool = true;
-    /// The lanes compute the closest points of every listed pair, which the bound test would
-    /// skip for a third of them: at N = 1024, where the branches are learnt, that is slower
-    /// (alpha = 0.001: 59.8 against 42.7 ns per particle-step), at N = 4096 even (65.0 against
-    /// 66.6) and at 16384 faster (61.5 against 77.9; alpha = 1: 73.6 against 102.3).
-    const LANES_FROM: usize = 4096;
 
     #[inline(always)]
     fn reach(&self, di: f64, dj: f64) -> f64 {
@@ -291,49 +239,6 @@ impl PairKernel for Spherocylinder {
             arm_i,
         })
     }
-
-    /// [`Spherocylinder::contact`] of two pairs with every test a lane mask: the bound and the
-    /// closest points are computed for every listed pair, and what the branches would skip is
-    /// chosen away. The same operations in the same order as the scalar kernel, lane by lane.
-    #[inline(always)]
-    fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
-        let d = F2::splat(0.5) * (p.di + p.dj);
-        let half_alpha = F2::splat(self.half_alpha);
-        let (hi, hj) = (half_alpha * p.di, half_alpha * p.dj);
-        let reach = hi + hj + d;
-        let (dx, dy) = (p.dx, p.dy);
-        let near = (dx * dx + dy * dy).ge(reach * reach).complement();
-        let sin = (p.uix * p.ujy - p.uiy * p.ujx).abs();
-        let off_i = (p.uix * dy - p.uiy * dx).abs() - hj * sin;
-        let off_j = (p.ujx * dy - p.ujy * dx).abs() - hi * sin;
-        let bound = F2::select(off_i.gt(off_j), off_i, off_j);
-        let near = near.and(bound.ge(d * F2::splat(SEPARATION_MARGIN)).complement());
-        let (s, t) = spine_closest_points2(dx, dy, p.uix, p.uiy, hi, p.ujx, p.ujy, hj);
-        let wx = p.uix * s - dx - p.ujx * t;
-        let wy = p.uiy * s - dy - p.ujy * t;
-        let r2 = wx * wx + wy * wy;
-        let touching = near.and(r2.ge(d * d).complement());
-        let r = r2.sqrt();
-        let (ax, ay) = (p.uix * s, p.uiy * s);
-        let pushes = touching.and(r.le(F2::splat(CROSSING_FRACTION) * d).complement());
-        let k = push2(r, d);
-        let zero = F2::splat(0.0);
-        let (fx, fy) = (wx * k, wy * k);
-        let torque_i = ax * fy - ay * fx;
-        let (ajx, ajy) = (p.ujx * t, p.ujy * t);
-        let torque_j = ajy * fx - ajx * fy;
-        let keep = |v: F2| F2::select(pushes, v, zero);
-        contacts2(
-            keep(fx),
-            keep(fy),
-            keep(torque_i),
-            keep(torque_j),
-            F2::select(touching, r, F2::splat(f64::INFINITY)),
-            d,
-            ax,
-            ay,
-        )
-    }
 }
 
 #[cfg(test)]
@@ -374,65 +279,10 @@ mod tests {
         }
     }
 
-    /// One listed pair: offset, orientations, diameters.
-    type Case = (DVec2, DVec2, DVec2, f64, f64);
-
-    /// Checks [`PairKernel::listed2`] against [`PairKernel::contact`] on every case, each in
-    /// both lanes (paired with the next case): the same bits where `contact` gives a contact,
-    /// zero force and torques with r >= d where it does not. Returns (touching, apart).
-    fn lanes_match_contact<K: PairKernel>(k: K, cases: &[Case]) -> (usize, usize) {
-        let (mut touching, mut apart) = (0, 0);
-        for m in 0..cases.len() {
-            let other = cases[(m + 1) % cases.len()];
-            for (lane, (a, b)) in [(0, (cases[m], other)), (1, (other, cases[m]))] {
-                let lanes = PairLanes {
-                    dx: F2::new(a.0.x, b.0.x),
-                    dy: F2::new(a.0.y, b.0.y),
-                    uix: F2::new(a.1.x, b.1.x),
-                    uiy: F2::new(a.1.y, b.1.y),
-                    ujx: F2::new(a.2.x, b.2.x),
-                    ujy: F2::new(a.2.y, b.2.y),
-                    di: F2::new(a.3, b.3),
-                    dj: F2::new(a.4, b.4),
-                };
-                let got = k.listed2(&lanes)[lane];
-                let (dr, ui, uj, di, dj) = cases[m];
-                let bits = |c: &Contact| {
-                    [
-                        c.force.x, c.force.y, c.torque_i, c.torque_j, c.r, c.d, c.arm_i.x,
-                        c.arm_i.y,
-                    ]
-                    .map(f64::to_bits)
-                };
-                match k.contact(dr, ui, uj, di, dj) {
-                    Some(c) => {
-                        touching += 1;
-                        assert_eq!(
-                            bits(&got),
-                            bits(&c),
-                            "case {m}, lane {lane}: {dr} {ui} {uj}"
-                        );
-                    }
-                    None => {
-                        apart += 1;
-                        assert!(
-                            got.force == DVec2::ZERO && got.torque_i == 0.0 && got.torque_j == 0.0,
-                            "case {m}, lane {lane}: {dr} {ui} {uj}"
-                        );
-                        assert!(got.r >= 0.5 * (di + dj), "case {m}: r {}", got.r);
-                    }
-                }
-            }
-        }
-        (touching, apart)
-    }
-
     #[test]
-    fn the_disk_lanes_give_the_contacts_bits_and_zero_force_when_apart() {
+    fn the_branch_free_disk_kernel_gives_the_contacts_bits_and_zero_force_when_apart() {
         // Offsets around the contact distance of each type pair (just inside, exactly at it,
         // just outside, far), coincident centres and a crossing-fraction pair.
-        let mut cases = [(DVec2::ZERO, DVec2::X, DVec2::Y, 1.0, 1.0); 3 * 210];
-        let mut m = 0;
         for (di, dj) in [(1.0, 1.0), (1.0, 1.4), (1.4, 1.4)] {
             let d: f64 = 0.5 * (di + dj);
             let ring = (0..200).map(|k| {
@@ -451,66 +301,29 @@ mod tests {
                 .into_iter()
                 .chain(ring)
                 .chain(edges);
+            let (mut touching, mut apart) = (0, 0);
             for dr in offsets {
-                cases[m] = (dr, DVec2::X, DVec2::Y, di, dj);
-                m += 1;
-            }
-        }
-        let (touching, apart) = lanes_match_contact(Disk, &cases[..m]);
-        assert!(
-            touching > 300 && apart > 300,
-            "{touching} touching, {apart} apart"
-        );
-    }
-
-    #[test]
-    fn the_rod_lanes_give_the_contacts_bits_and_zero_force_when_apart() {
-        // A grid of offsets (within reach and just past it) and orientations, with parallel,
-        // antiparallel and perpendicular pairs, crossing spines and coincident centres.
-        const M: usize = 24 * 24 * 40 + 8;
-        let mut cases = [(DVec2::ZERO, DVec2::X, DVec2::Y, 1.0, 1.0); M];
-        for alpha in [0.001, 0.5, 1.0, 3.0] {
-            let k = Spherocylinder::new(alpha);
-            let (di, dj) = (1.0, 1.4);
-            let mut m = 0;
-            for a in 0..24 {
-                for b in 0..24 {
-                    let ui = DVec2::from_angle(a as f64 * 0.2618);
-                    let uj = match b {
-                        0 => ui,
-                        1 => -ui,
-                        2 => ui.perp(),
-                        _ => DVec2::from_angle(b as f64 * 0.1309 + 0.01),
-                    };
-                    for step in 0..40 {
-                        let dir = DVec2::from_angle(step as f64 * 0.157);
-                        let dr = dir * (k.reach(di, dj) * (1.0 + (step % 21) as f64) / 20.0);
-                        cases[m] = (dr, ui, uj, di, dj);
-                        m += 1;
+                let listed = Disk.listed(dr, DVec2::X, DVec2::Y, di, dj);
+                match Disk.contact(dr, DVec2::X, DVec2::Y, di, dj) {
+                    Some(c) => {
+                        touching += 1;
+                        assert_eq!(
+                            (listed.force.x.to_bits(), listed.force.y.to_bits()),
+                            (c.force.x.to_bits(), c.force.y.to_bits()),
+                            "{dr}"
+                        );
+                        assert_eq!((listed.r, listed.d), (c.r, c.d));
+                    }
+                    None => {
+                        apart += 1;
+                        assert!(listed.force.x == 0.0 && listed.force.y == 0.0, "{dr}");
+                        assert!(listed.r >= listed.d, "{dr}: r {} d {}", listed.r, d);
                     }
                 }
             }
-            for (dr, ui, uj) in [
-                (DVec2::ZERO, DVec2::X, DVec2::X),
-                (DVec2::ZERO, DVec2::X, DVec2::Y),
-                (DVec2::new(0.1, 0.05), DVec2::X, DVec2::Y),
-                (DVec2::new(0.0, 1.2), DVec2::X, DVec2::X),
-                (
-                    DVec2::new(0.0, 1.2 * (1.0 - f64::EPSILON)),
-                    DVec2::X,
-                    DVec2::X,
-                ),
-                (DVec2::new(0.3, 1.1), DVec2::X, -DVec2::X),
-                (DVec2::new(2.0, 0.0), DVec2::X, DVec2::X),
-                (DVec2::new(1e-9, 0.5), DVec2::Y, DVec2::X),
-            ] {
-                cases[m] = (dr, ui, uj, di, dj);
-                m += 1;
-            }
-            let (touching, apart) = lanes_match_contact(k, &cases[..m]);
             assert!(
-                touching > 2000 && apart > 2000,
-                "alpha {alpha}: {touching} touching, {apart} apart"
+                touching > 50 && apart > 50,
+                "{touching} touching, {apart} apart"
             );
         }
     }

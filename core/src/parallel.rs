@@ -24,9 +24,8 @@ use core::ops::Range;
 
 use glam::DVec2;
 
-use crate::contact::{Contact, PairKernel, PairLanes};
+use crate::contact::{Contact, PairKernel};
 use crate::dynamics::{HostFlow, HostRotation};
-use crate::lanes::F2;
 use crate::lees_edwards::LeesEdwards;
 use crate::state::{Columns, ColumnsMut};
 
@@ -52,8 +51,8 @@ pub struct PairLoop<'c, K: PairKernel> {
 impl<K: PairKernel> PairLoop<'_, K> {
     /// Shows every listed overlapping pair (i, j) of the rows `rows` with `want(j)`, in order,
     /// to `f` with its minimum-image vector from i to j; stops at the first pair closer than the
-    /// overlap limit. With `every_listed` and at least [`PairKernel::LANES_FROM`] particles, `f`
-    /// sees every listed pair, those that do not touch with zero force (for loops that only add
+    /// overlap limit. With `every_listed`, a kernel that is [`PairKernel::BRANCH_FREE`] shows
+    /// `f` every listed pair, those that do not touch with zero force (for loops that only add
     /// forces).
     #[inline(always)]
     pub fn for_rows<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
@@ -85,31 +84,25 @@ impl<K: PairKernel> PairLoop<'_, K> {
         while i < rows.end && self.row_start[i + 1] as usize <= p0 {
             i += 1;
         }
-        let lanes = every_listed && n >= K::LANES_FROM;
-        // Two listed pairs at a time, in lanes: the first of the two waits in `held`. Each pair
-        // is shown to `f` in list order, so the sums come out as in the scalar loop.
-        let mut held: Option<(usize, usize)> = None;
         for (k, (&j, &step)) in nbrs.iter().zip(advance).enumerate() {
             let j = j as usize;
             // Rows and list entries are indices below n; this check lets the compiler drop the
             // others.
             assert!(i < n && j < n);
             if want(j) {
-                if lanes {
-                    match held.take() {
-                        None => held = Some((i, j)),
-                        Some(first) => self.show_two(&mut f, first, (i, j), true)?,
-                    }
+                let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
+                let dr = DVec2::new(dx, dy);
+                let (ui, uj) = (DVec2::new(ux[i], uy[i]), DVec2::new(ux[j], uy[j]));
+                let contact = if every_listed && K::BRANCH_FREE {
+                    Some(self.kernel.listed(dr, ui, uj, dia[i], dia[j]))
                 } else {
-                    let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
-                    let dr = DVec2::new(dx, dy);
-                    let (ui, uj) = (DVec2::new(ux[i], uy[i]), DVec2::new(ux[j], uy[j]));
-                    if let Some(c) = self.kernel.contact(dr, ui, uj, dia[i], dia[j]) {
-                        if c.r < self.min_fraction * c.d {
-                            return Err((i, j, c.overlap()));
-                        }
-                        f(i, j, dr, &c);
+                    self.kernel.contact(dr, ui, uj, dia[i], dia[j])
+                };
+                if let Some(c) = contact {
+                    if c.r < self.min_fraction * c.d {
+                        return Err((i, j, c.overlap()));
                     }
+                    f(i, j, dr, &c);
                 }
             }
             i += step as usize;
@@ -120,46 +113,6 @@ impl<K: PairKernel> PairLoop<'_, K> {
                     i += 1;
                 }
             }
-        }
-        if let Some(last) = held {
-            self.show_two(&mut f, last, last, false)?;
-        }
-        Ok(())
-    }
-
-    /// Evaluates the listed pairs a = (i, j) and b in lanes and shows them to `f` in this order
-    /// (only a unless `both`), stopping at a pair closer than the overlap limit.
-    #[inline(always)]
-    fn show_two<F: FnMut(usize, usize, DVec2, &Contact)>(
-        &self,
-        f: &mut F,
-        a: (usize, usize),
-        b: (usize, usize),
-        both: bool,
-    ) -> Result<(), TooClose> {
-        let c = &self.cols;
-        let (dax, day) = self.bx.separation(c.x[a.0], c.y[a.0], c.x[a.1], c.y[a.1]);
-        let (dbx, dby) = self.bx.separation(c.x[b.0], c.y[b.0], c.x[b.1], c.y[b.1]);
-        let lanes = PairLanes {
-            dx: F2::new(dax, dbx),
-            dy: F2::new(day, dby),
-            uix: F2::new(c.ux[a.0], c.ux[b.0]),
-            uiy: F2::new(c.uy[a.0], c.uy[b.0]),
-            ujx: F2::new(c.ux[a.1], c.ux[b.1]),
-            ujy: F2::new(c.uy[a.1], c.uy[b.1]),
-            di: F2::new(c.diameter[a.0], c.diameter[b.0]),
-            dj: F2::new(c.diameter[a.1], c.diameter[b.1]),
-        };
-        let [ca, cb] = self.kernel.listed2(&lanes);
-        if ca.r < self.min_fraction * ca.d {
-            return Err((a.0, a.1, ca.overlap()));
-        }
-        f(a.0, a.1, DVec2::new(dax, day), &ca);
-        if both {
-            if cb.r < self.min_fraction * cb.d {
-                return Err((b.0, b.1, cb.overlap()));
-            }
-            f(b.0, b.1, DVec2::new(dbx, dby), &cb);
         }
         Ok(())
     }
