@@ -38,15 +38,18 @@ skip() { # platform, reason
 # Platform labels have no spaces: they are the first column of the check's table.
 check() { # platform, command...
   local platform=$1; shift
-  local out rc last
+  local out rc
   out=$("$@" golden check --platform "$platform" "$GOLDEN" 2>&1); rc=$?
   if ! grep -q -E 'identical|DIFFERS' <<<"$out"; then
     skip "$platform" "the binary did not run: $(head -c 300 <<<"$out" | tr '\n' ' ')"
     return
   fi
-  last=$(awk 'NR > 1 { print $3 }' <<<"$out" | sort -n | tail -1)
-  awk -v last="$last" 'NR > 1 && $3 == last { r = $5; for (i = 6; i <= NF; i++) r = r " " $i;
-    printf "%-36s %-32s %-16s  %s\n", $1, $2, $4, r }' <<<"$out" >>"$TABLE"
+  # Each scene's own last step (scenes have different step lists).
+  awk 'NR > 1 { n++; line[n] = $0; sc[n] = $2; st[n] = $3 + 0
+      if (!($2 in last) || st[n] > last[$2]) last[$2] = st[n] }
+    END { for (k = 1; k <= n; k++) if (st[k] == last[sc[k]]) {
+      m = split(line[k], f); r = f[5]; for (i = 6; i <= m; i++) r = r " " f[i]
+      printf "%-36s %-32s %-16s  %s\n", f[1], f[2], f[4], r } }' <<<"$out" >>"$TABLE"
   [ "$rc" -eq 0 ] || FAILED=1
 }
 
