@@ -365,4 +365,19 @@ fn bench_prints_the_standard_table() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--repeats"));
+    // A particle number no scene allows is an error naming it and the allowed values, for
+    // the disk and the rod rows alike, before anything is timed.
+    for flag in ["--sizes", "--rod-sizes"] {
+        let bad = Command::new(shearsim_bin("dev"))
+            .args(["bench", flag, "1"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&bad.stderr);
+        assert_eq!(bad.status.code(), Some(1), "{flag}: {err}");
+        assert!(
+            err.contains("N = 1") && err.contains(">= 2"),
+            "{flag}: {err}"
+        );
+        assert!(bad.stdout.is_empty(), "{flag}");
+    }
 }

@@ -34,12 +34,14 @@ pub struct BenchRow {
     pub builds_per_kstep: f64,
 }
 
-fn scene(n: usize, alpha: f64, integrator: &str, rate: f64) -> Scene {
+/// A standard workload's scene; an N from the command line that no scene allows is an error
+/// naming it (and the scene's own message gives the allowed values).
+fn scene(n: usize, alpha: f64, integrator: &str, rate: f64) -> Result<Scene, String> {
     Scene::from_toml(&format!(
         "[particles]\nn = {n}\nalpha = {alpha}\nphi = 0.84\n[flow]\nkind = \"simple_shear\"\n\
          rate = {rate}\n[run]\ndt = 0.02\nintegrator = \"{integrator}\"\nseed = 1\nsteps = 1000000000\n"
     ))
-    .expect("the standard workloads are valid scenes")
+    .map_err(|e| format!("bench workload with N = {n}: {e}"))
 }
 
 /// The standard set: the three particle shapes at N = 1024 with Euler (one force evaluation per
@@ -53,7 +55,7 @@ pub fn standard(
 ) -> Result<Vec<Workload>, String> {
     let one = |name: &str, alpha: f64, integrator: &str| Workload {
         name: name.into(),
-        scene: scene(1024, alpha, integrator, 1e-4),
+        scene: scene(1024, alpha, integrator, 1e-4).expect("N = 1024 is a valid scene"),
         threads: Threads(1),
     };
     let mut w = vec![
@@ -66,7 +68,7 @@ pub fn standard(
         for &t in threads {
             w.push(Workload {
                 name: format!("disks, Euler, N = {n}"),
-                scene: scene(n, 0.0, "euler", 1e-4),
+                scene: scene(n, 0.0, "euler", 1e-4)?,
                 threads: Threads::new(t)?,
             });
         }
@@ -75,7 +77,7 @@ pub fn standard(
         for alpha in [0.001, 1.0] {
             w.push(Workload {
                 name: format!("alpha {alpha}, Euler, N = {n}"),
-                scene: scene(n, alpha, "euler", 1e-4),
+                scene: scene(n, alpha, "euler", 1e-4)?,
                 threads: Threads(1),
             });
         }

@@ -458,6 +458,7 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
     if !(a.seconds > 0.0 && a.seconds.is_finite()) || a.repeats == 0 {
         return Err("--seconds must be > 0 and --repeats >= 1".into());
     }
+    let workloads = standard(&a.sizes, &a.threads, &a.rod_sizes)?;
     println!(
         "shearsim {} ({}), release build: {}",
         env!("CARGO_PKG_VERSION"),
@@ -465,7 +466,7 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
         !cfg!(debug_assertions)
     );
     let mut rows = Vec::new();
-    for w in standard(&a.sizes, &a.threads, &a.rod_sizes)? {
+    for w in workloads {
         let r = measure(&w, a.warmup, a.seconds, a.repeats)?;
         eprintln!(
             "{}, {} thread(s): {:.1} ns per particle-step",
