@@ -104,33 +104,19 @@ impl PairKernel for Disk {
         0.5 * (di + dj)
     }
 
+    /// The pairs that touch, with [`Disk::listed`]'s numbers (so the two agree by construction).
     #[inline(always)]
-    fn contact(&self, dr: DVec2, _ui: DVec2, _uj: DVec2, di: f64, dj: f64) -> Option<Contact> {
+    fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact> {
         let d = 0.5 * (di + dj);
-        let r2 = dr.dot(dr);
-        if r2 >= d * d {
+        if dr.dot(dr) >= d * d {
             return None;
         }
-        let r = libm::sqrt(r2);
-        let force = if r > CROSSING_FRACTION * d {
-            // n = (r_i - r_j)/r = -dr/r.
-            dr * -push(r, d)
-        } else {
-            DVec2::ZERO
-        };
-        Some(Contact {
-            force,
-            torque_i: 0.0,
-            torque_j: 0.0,
-            r,
-            d,
-            arm_i: DVec2::ZERO,
-        })
+        Some(self.listed(dr, ui, uj, di, dj))
     }
 
-    /// [`Disk::contact`] computed for every pair, the force chosen rather than jumped to. For a
-    /// pair that does not touch, r = sqrt(r2) >= d (a correctly rounded square root of
-    /// d * d rounded is d), and the force is +-0.
+    /// Every listed pair, the force chosen rather than jumped to: n = (r_i - r_j)/r = -dr/r
+    /// times |F|, and +-0 for a pair that does not touch (then r = sqrt(r2) >= d: a correctly
+    /// rounded square root of d * d rounded is d) or sits at the flat r = 0 (crossing fraction).
     #[inline(always)]
     fn listed(&self, dr: DVec2, _ui: DVec2, _uj: DVec2, di: f64, dj: f64) -> Contact {
         let d = 0.5 * (di + dj);
@@ -280,7 +266,7 @@ mod tests {
     }
 
     #[test]
-    fn the_branch_free_disk_kernel_gives_the_contacts_bits_and_zero_force_when_apart() {
+    fn the_branch_free_disk_kernel_gives_the_contact_force_and_zero_force_when_apart() {
         // Offsets around the contact distance of each type pair (just inside, exactly at it,
         // just outside, far), coincident centres and a crossing-fraction pair.
         for (di, dj) in [(1.0, 1.0), (1.0, 1.4), (1.4, 1.4)] {
@@ -307,12 +293,18 @@ mod tests {
                 match Disk.contact(dr, DVec2::X, DVec2::Y, di, dj) {
                     Some(c) => {
                         touching += 1;
-                        assert_eq!(
-                            (listed.force.x.to_bits(), listed.force.y.to_bits()),
-                            (c.force.x.to_bits(), c.force.y.to_bits()),
-                            "{dr}"
-                        );
                         assert_eq!((listed.r, listed.d), (c.r, c.d));
+                        if c.r <= CROSSING_FRACTION * d {
+                            assert!(listed.force.x == 0.0 && listed.force.y == 0.0, "{dr}");
+                        } else {
+                            // |F| = k_e (d - r) / d^2 along -dr (MODEL.md), to a few ulp.
+                            let f = listed.force;
+                            let ratio = f.length() * d * d / (K_E * (d - c.r));
+                            assert!((ratio - 1.0).abs() < 1e-15, "{dr}: {ratio}");
+                            assert!(
+                                f.dot(dr) < 0.0 && f.perp_dot(dr).abs() < 1e-15 * f.length() * c.r
+                            );
+                        }
                     }
                     None => {
                         apart += 1;

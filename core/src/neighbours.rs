@@ -18,8 +18,8 @@
 //! entry's row ([`NeighbourList::advance`]), so the pair loop can walk all entries in one flat
 //! loop without a loop per row. The end of a short row of varying length is a branch that is hard
 //! to predict once N is large: with a loop per row the disk step cost 18 ns per particle-step at
-//! N = 1024 and 28 to 33 from N = 4096 to 262144, with the flat loop 18 and 26 to 29 (README,
-//! Performance).
+//! N = 1024 and 28 to 33 from N = 4096 to 262144, with the flat loop 18 and 26 to 29, and 19 to
+//! 22 once the disk kernel lost its branch on the overlap (README, Performance).
 //!
 //! With an executor the rows are built by its workers, each into its share of the pair buffer;
 //! the shares are then moved together in order, so the list is the serial one for any number of
