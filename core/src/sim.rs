@@ -482,6 +482,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.list.builds()
     }
 
+    /// Entries of the neighbour list as last built (0 before the first build).
+    pub fn listed_pairs(&self) -> usize {
+        self.list.rows().0[self.n()] as usize
+    }
+
     /// The strain rate gdot of the host flow (simple or pure shear).
     pub fn gdot(&self) -> f64 {
         self.flow.strain_rate()

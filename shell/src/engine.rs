@@ -33,6 +33,8 @@ pub trait Engine {
     fn columns(&self) -> Columns<'_>;
     fn state_hash(&self) -> u64;
     fn list_builds(&self) -> u64;
+    /// Entries of the neighbour list as last built.
+    fn listed_pairs(&self) -> usize;
     /// How the initial configuration was made (fresh starts only).
     fn placement(&self) -> Option<Placement>;
     /// Changes x of one particle by one ulp (reproducibility checks must notice).
@@ -84,6 +86,9 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     fn list_builds(&self) -> u64 {
         Sim::list_builds(self)
     }
+    fn listed_pairs(&self) -> usize {
+        Sim::listed_pairs(self)
+    }
     fn placement(&self) -> Option<Placement> {
         Sim::placement(self)
     }
@@ -131,6 +136,38 @@ fn max_reach(scene: &Scene) -> f64 {
     (1.0 + p.alpha) * dmax
 }
 
+/// The neighbour list's default capacity: twice the expected number of listed pairs, plus 64.
+///
+/// A particle of diameter d_a sees on average n_b / area particles of diameter d_b per unit area,
+/// and lists those within its pair reach (1 + alpha)(d_a + d_b)/2 plus the skin, each pair once:
+/// E = sum_ab n_a n_b pi (reach_ab + skin)^2 / (2 area) pairs. (This is the count of the dense
+/// sheared states, 2.58 per particle for the bidisperse disks at phi = 0.84, measured 2.58, and
+/// of the random start; the contact peak of g(r) adds little at the list range.) Twice that holds
+/// a region twice as dense as the mean, or every pair at the largest reach; the 64 cover the
+/// fluctuations of a small system, where they are large, and no list holds more than the
+/// N (N - 1) / 2 pairs there are. A list that still overflows is an error naming the scene field
+/// to raise (the count is not a result: any capacity that holds the list gives the same bits).
+fn pair_capacity(diameters: &[f64], alpha: f64, skin: f64, area: f64) -> usize {
+    // The distinct diameters and how many particles have each (a scene has one or two).
+    let mut kinds: Vec<(f64, f64)> = Vec::new();
+    for &d in diameters {
+        match kinds.iter_mut().find(|k| k.0 == d) {
+            Some(k) => k.1 += 1.0,
+            None => kinds.push((d, 1.0)),
+        }
+    }
+    let mut expected = 0.0;
+    for &(da, na) in &kinds {
+        for &(db, nb) in &kinds {
+            let range = (1.0 + alpha) * 0.5 * (da + db) + skin;
+            expected += na * nb * std::f64::consts::PI * range * range / (2.0 * area);
+        }
+    }
+    let n = diameters.len();
+    let all = n * (n - 1) / 2;
+    ((2.0 * expected).ceil() as usize + 64).min(all)
+}
+
 impl Buffers {
     /// Allocates the buffers of a scene and fills the diameters and the header (no positions yet).
     pub fn for_scene(scene: &Scene) -> Result<Buffers, Error> {
@@ -173,16 +210,10 @@ impl Buffers {
                 }
             }
         }
-        // Half-list pairs per particle: the number density times half the disk of the list
-        // range, with a margin for density fluctuations (overridable in the scene).
-        let pairs = match scene.neighbours.pairs_per_particle {
-            Some(c) => c,
-            None => {
-                let density = n as f64 / (l * l);
-                2.0 * density * 0.5 * std::f64::consts::PI * range * range + 8.0
-            }
+        let capacity = match scene.neighbours.pairs_per_particle {
+            Some(c) => (c * n as f64).ceil() as usize,
+            None => pair_capacity(&diameters, p.alpha, scene.neighbours.skin, l * l),
         };
-        let capacity = (pairs * n as f64).ceil() as usize;
         let layout = match scene.run.integrator {
             Integrator::Euler => Layout::new::<Euler>(n, max_cells, capacity),
             Integrator::Heun => Layout::new::<Heun>(n, max_cells, capacity),
