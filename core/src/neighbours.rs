@@ -30,14 +30,28 @@
 //! build. A pair's separation is then at least s_min |d_0| - 2 m (s_min the smaller stretch), so
 //! a pair outside reach + skin at the build can be inside reach only if
 //! 2 m + (reach + skin)(1 - s_min) >= skin.
+//!
+//! Long rods can be listed by the distance of their spines instead ([`NeighbourList::with_spines`]):
+//! a row then holds the particles whose spines come within d + skin of its own (d = (D_i + D_j)/2),
+//! a third fewer pairs than the centres within (1 + alpha) d + skin at alpha = 1. The same rules
+//! hold with the spine points in place of the centres and d_max in place of the reach: m is the
+//! largest deviation of a spine point, |r - A r0| + h |u - A u0| for a spine of half-length h,
+//! and the orientations u0 of the build are kept for the exact check. Between exact checks the
+//! rotations are bounded by the step lengths times the largest angular speeds (`Sim::fold_spin`).
+//!
+//! The exact check runs when a cheap bound of m (the largest speeds times the step lengths since
+//! the build) no longer shows the list complete; a check that keeps the list becomes the new
+//! starting point of the bound, so it need not run again at every evaluation until the rebuild.
 
 use core::ops::Range;
 
+use glam::DVec2;
 use heapless::Vec as FixedVec;
 
 use crate::error::Error;
 use crate::lees_edwards::LeesEdwards;
 use crate::parallel::{Executor, RowTask, Task, MAX_WORKERS};
+use crate::spine_distance::{closest_separation, spine_closest_points};
 use crate::state::Columns;
 
 /// Settings of the neighbour list (from the scene). None of them changes any result bit.
@@ -65,13 +79,34 @@ pub struct NeighbourList<'a> {
     settings: ListSettings,
     /// Largest pair reach (centre distance at which any two particles can touch).
     reach_max: f64,
+    /// Rods listed by spine distance ([`NeighbourList::with_spines`]); `None`: by centres.
+    spines: Option<Spines<'a>>,
     strain0: f64,
     /// The box at the last build.
     lx0: f64,
     ly0: f64,
+    /// The last exact check that kept the list (or the build): the largest deviation it found,
+    /// its strain and box. Quick answers bound the deviation from there.
+    check_m: f64,
+    check_strain: f64,
+    check_lx: f64,
+    check_ly: f64,
     valid: bool,
     builds: u64,
 }
+
+/// What a list by spine distance keeps: the orientations at the build, the half spine length
+/// per unit diameter and the largest diameter.
+struct Spines<'a> {
+    ux0: &'a mut [f64],
+    uy0: &'a mut [f64],
+    half_alpha: f64,
+    d_max: f64,
+}
+
+/// Spine distances are compared with d + skin enlarged by this factor, so rounding in the
+/// closest points never leaves out a pair within d + skin.
+const SPINE_LIST_MARGIN: f64 = 1.0 + 1e-9;
 
 /// The distinct values of c + {-1, 0, 1} modulo n (fewer than three when n < 3).
 fn stencil(c: usize, n: usize) -> FixedVec<usize, 3> {
@@ -142,12 +177,67 @@ impl<'a> NeighbourList<'a> {
             advance,
             settings,
             reach_max,
+            spines: None,
             strain0: 0.0,
             lx0: 1.0,
             ly0: 1.0,
+            check_m: 0.0,
+            check_strain: 0.0,
+            check_lx: 1.0,
+            check_ly: 1.0,
             valid: false,
             builds: 0,
         })
+    }
+
+    /// Lists rods of spine half-length `half_alpha` D by the distance of their spines, not of
+    /// their centres: a pair is listed when its spines are closer than d + skin (d = (D_i +
+    /// D_j)/2). For long rods that is far fewer pairs than the centres within the reach
+    /// (1 + alpha) d + skin (a third fewer at alpha = 1). `ux0`, `uy0` (n each) keep the
+    /// orientations of the build; `d_max` is the largest diameter. The forces are the same bits
+    /// either way.
+    pub fn with_spines(
+        mut self,
+        ux0: &'a mut [f64],
+        uy0: &'a mut [f64],
+        half_alpha: f64,
+        d_max: f64,
+    ) -> Result<Self, Error> {
+        let n = self.x0.len();
+        for (which, have) in [
+            ("neighbour list ux0", ux0.len()),
+            ("neighbour list uy0", uy0.len()),
+        ] {
+            if have != n {
+                return Err(Error::BufferLength {
+                    which,
+                    have,
+                    need: n,
+                });
+            }
+        }
+        self.spines = Some(Spines {
+            ux0,
+            uy0,
+            half_alpha,
+            d_max,
+        });
+        self.valid = false;
+        Ok(self)
+    }
+
+    /// Whether pairs are listed by spine distance.
+    pub fn by_spines(&self) -> bool {
+        self.spines.is_some()
+    }
+
+    /// The largest distance at which two listed points can touch (the reach between centres,
+    /// the contact distance d between spines), and the longest half spine (0 by centres).
+    fn contact_range(&self) -> (f64, f64) {
+        match &self.spines {
+            Some(sp) => (sp.d_max, sp.half_alpha * sp.d_max),
+            None => (self.reach_max, 0.0),
+        }
     }
 
     /// How many times the list has been built.
@@ -201,20 +291,34 @@ impl<'a> NeighbourList<'a> {
     /// unknown) that keeps every unlisted pair apart. `None`: the exact check is needed,
     /// [`NeighbourList::largest_deviation2`] over all particles, then
     /// [`NeighbourList::answer`]. The bound never changes the answer, only its cost.
-    pub fn quick_answer(&self, bx: &LeesEdwards, strain: f64, bound: f64) -> Option<bool> {
+    ///
+    /// `bound` and `turn` count from the last exact check that kept the list
+    /// ([`NeighbourList::kept`]) or, without one, from the build. With m_c the deviation that
+    /// check found and G the flow's deformation since it (|A - 1| for its deformation A), a
+    /// point moves by the affine flow plus at most bound (1 + G), and the flow carries the
+    /// check's deviation along: m <= (m_c + bound)(1 + G). By spines, `turn` bounds every
+    /// particle's rotation angle: a spine point at distance h <= h_max from the centre adds
+    /// h turn, and the flow moves it relative to its reference point by G h: m gains
+    /// h_max (turn + G).
+    pub fn quick_answer(
+        &self,
+        bx: &LeesEdwards,
+        strain: f64,
+        bound: f64,
+        turn: f64,
+    ) -> Option<bool> {
         if !self.valid {
             return Some(true);
         }
-        // The deviation from the affinely advected reference grows by at most the flow's
-        // gradient times the displacement: m <= bound (1 + |dg|).
         let dg = (strain - self.strain0).abs();
         let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
-        let m = bound * (1.0 + dg + (fx - 1.0).abs() + (fy - 1.0).abs());
+        let (reach, _) = self.contact_range();
+        let m = self.quick_deviation(bx, strain, bound, turn);
         let safe = if self.settings.deforming {
             let smin = if fx < fy { fx } else { fy };
-            2.0 * m + (self.reach_max + self.settings.skin) * (1.0 - smin) < self.settings.skin
+            2.0 * m + (reach + self.settings.skin) * (1.0 - smin) < self.settings.skin
         } else {
-            2.0 * m * (1.0 + dg) + dg * self.reach_max < self.settings.skin
+            2.0 * m * (1.0 + dg) + dg * reach < self.settings.skin
         };
         if safe {
             Some(false)
@@ -232,6 +336,9 @@ impl<'a> NeighbourList<'a> {
         strain: f64,
         range: core::ops::Range<usize>,
     ) -> f64 {
+        if let Some(sp) = &self.spines {
+            return self.largest_spine_deviation2(sp, cols, bx, strain, range);
+        }
         let (x0, y0) = (&self.x0[range.clone()], &self.y0[range.clone()]);
         let (x, y) = (&cols.x[range.clone()], &cols.y[range]);
         let mut m2: f64 = 0.0;
@@ -263,19 +370,93 @@ impl<'a> NeighbourList<'a> {
         m2
     }
 
+    /// [`NeighbourList::largest_deviation2`] by spines: the largest deviation of a spine point
+    /// from its affinely moved place, |r - A r0| + h |u - A u0| for the spine's half-length h
+    /// (a point s u moves by the centre's deviation plus s (u - A u0)).
+    fn largest_spine_deviation2(
+        &self,
+        sp: &Spines<'_>,
+        cols: &Columns<'_>,
+        bx: &LeesEdwards,
+        strain: f64,
+        range: core::ops::Range<usize>,
+    ) -> f64 {
+        let r = range.clone();
+        let (x0, y0, ux0, uy0) = (
+            &self.x0[r.clone()],
+            &self.y0[r.clone()],
+            &sp.ux0[r.clone()],
+            &sp.uy0[r.clone()],
+        );
+        let (x, y, ux, uy, dia) = (
+            &cols.x[r.clone()],
+            &cols.y[r.clone()],
+            &cols.ux[r.clone()],
+            &cols.uy[r.clone()],
+            &cols.diameter[range],
+        );
+        let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
+        let dg = strain - self.strain0;
+        let mut most: f64 = 0.0;
+        for i in 0..x.len() {
+            let (dx, dy, ax, ay) = if self.settings.deforming {
+                let (dx, dy) = bx.separation(x0[i] * fx, y0[i] * fy, x[i], y[i]);
+                (dx, dy, fx * ux0[i], fy * uy0[i])
+            } else {
+                let (mut dx, dy) = bx.separation(x0[i] + dg * y0[i], y0[i], x[i], y[i]);
+                if dx > bx.half_lx {
+                    dx -= bx.lx;
+                } else if dx < -bx.half_lx {
+                    dx += bx.lx;
+                }
+                (dx, dy, ux0[i] + dg * uy0[i], uy0[i])
+            };
+            let (ex, ey) = (ux[i] - ax, uy[i] - ay);
+            let m = libm::sqrt(dx * dx + dy * dy)
+                + sp.half_alpha * dia[i] * libm::sqrt(ex * ex + ey * ey);
+            if m > most {
+                most = m;
+            }
+        }
+        most * most
+    }
+
+    /// The bound of the largest deviation that [`NeighbourList::quick_answer`] uses.
+    pub fn quick_deviation(&self, bx: &LeesEdwards, strain: f64, bound: f64, turn: f64) -> f64 {
+        let gradient = (strain - self.check_strain).abs()
+            + (bx.lx / self.check_lx - 1.0).abs()
+            + (bx.ly / self.check_ly - 1.0).abs();
+        let (_, h_max) = self.contact_range();
+        (self.check_m + bound) * (1.0 + gradient) + h_max * (turn + gradient)
+    }
+
+    /// Whether the list has been built for the current particles (no invalidation since).
+    pub fn is_valid(&self) -> bool {
+        self.valid
+    }
+
+    /// Records an exact check that kept the list (its largest squared deviation `m2`): the
+    /// caller's `bound` and `turn` of [`NeighbourList::quick_answer`] then count from here.
+    pub fn kept(&mut self, bx: &LeesEdwards, strain: f64, m2: f64) {
+        self.check_m = libm::sqrt(m2);
+        self.check_strain = strain;
+        (self.check_lx, self.check_ly) = (bx.lx, bx.ly);
+    }
+
     /// The exact check's answer from the largest squared deviation of all particles.
     pub fn answer(&self, bx: &LeesEdwards, strain: f64, m2: f64) -> bool {
         let m = libm::sqrt(m2);
         let skin = self.settings.skin;
+        let (reach, _) = self.contact_range();
         // The comparisons are false for NaN displacements; those are caught by the stability
         // check.
         if self.settings.deforming {
             let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
             let smin = if fx < fy { fx } else { fy };
-            2.0 * m + (self.reach_max + skin) * (1.0 - smin) >= skin
+            2.0 * m + (reach + skin) * (1.0 - smin) >= skin
         } else {
             let dg = (strain - self.strain0).abs();
-            2.0 * m * (1.0 + dg) + dg * self.reach_max >= skin
+            2.0 * m * (1.0 + dg) + dg * reach >= skin
         }
     }
 
@@ -359,7 +540,14 @@ impl<'a> NeighbourList<'a> {
         let (lx, ly) = (bx.lx, bx.ly);
         let (ncs, ncy) = self.bin(cols, bx)?;
         let skin = self.settings.skin;
-        let grid = Grid::of(self.cell_start, self.cell_members, ncs, ncy, skin);
+        let half_alpha = self.spines.as_ref().map(|sp| sp.half_alpha);
+        let shape = GridShape {
+            ncs,
+            ncy,
+            skin,
+            half_alpha,
+        };
+        let grid = Grid::of(self.cell_start, self.cell_members, shape);
         let cap = self.nbrs.len();
         let workers = exec.map_or(1, |e| e.workers().clamp(1, MAX_WORKERS));
         // Worker w builds rows a..b into its share of the pair buffer, proportional to its share
@@ -414,7 +602,7 @@ impl<'a> NeighbourList<'a> {
             }
         }
         if !done {
-            let grid = Grid::of(self.cell_start, self.cell_members, ncs, ncy, skin);
+            let grid = Grid::of(self.cell_start, self.cell_members, shape);
             count = grid.rows(cols, bx, &reach, 0..n, &mut self.row_start[..n], self.nbrs);
         }
         self.row_start[n] = count as u32;
@@ -428,8 +616,14 @@ impl<'a> NeighbourList<'a> {
         fill_advance(&self.row_start[..=n], self.advance);
         self.x0.copy_from_slice(cols.x);
         self.y0.copy_from_slice(cols.y);
+        if let Some(sp) = &mut self.spines {
+            sp.ux0.copy_from_slice(cols.ux);
+            sp.uy0.copy_from_slice(cols.uy);
+        }
         self.strain0 = strain;
         (self.lx0, self.ly0) = (lx, ly);
+        (self.check_m, self.check_strain) = (0.0, strain);
+        (self.check_lx, self.check_ly) = (lx, ly);
         self.valid = true;
         self.builds += 1;
         Ok(())
@@ -468,17 +662,52 @@ struct Grid<'g> {
     starts: &'g [u32],
     members: &'g [u32],
     skin: f64,
+    /// By spines: the half spine length per unit diameter.
+    half_alpha: Option<f64>,
+}
+
+/// The cell layout of a build and what its rows compare with.
+#[derive(Clone, Copy)]
+struct GridShape {
+    ncs: usize,
+    ncy: usize,
+    skin: f64,
+    half_alpha: Option<f64>,
 }
 
 impl<'g> Grid<'g> {
-    fn of(starts: &'g [u32], members: &'g [u32], ncs: usize, ncy: usize, skin: f64) -> Self {
+    fn of(starts: &'g [u32], members: &'g [u32], shape: GridShape) -> Self {
+        let GridShape {
+            ncs,
+            ncy,
+            skin,
+            half_alpha,
+        } = shape;
         Grid {
             ncs,
             ncy,
             starts: &starts[..ncs * ncy + 1],
             members,
             skin,
+            half_alpha,
         }
+    }
+
+    /// By spines: whether the spines of i and j (centre separation `dr`) are closer than
+    /// d + skin (with a margin for rounding).
+    fn spines_within(&self, cols: &Columns<'_>, i: usize, j: usize, dr: DVec2) -> bool {
+        let Some(half_alpha) = self.half_alpha else {
+            return true;
+        };
+        let (di, dj) = (cols.diameter[i], cols.diameter[j]);
+        let (ui, uj) = (
+            DVec2::new(cols.ux[i], cols.uy[i]),
+            DVec2::new(cols.ux[j], cols.uy[j]),
+        );
+        let c = spine_closest_points(dr, ui, half_alpha * di, uj, half_alpha * dj);
+        let w = closest_separation(dr, ui, uj, c);
+        let limit = (0.5 * (di + dj) + self.skin) * SPINE_LIST_MARGIN;
+        w.dot(w) < limit * limit
     }
 
     /// Builds rows `rows` into `pairs` from its start: `row_start[k]` holds the cell of particle
@@ -513,7 +742,9 @@ impl<'g> Grid<'g> {
                         }
                         let (dx, dy) = bx.separation(xi, yi, cols.x[j], cols.y[j]);
                         let r = reach(di, cols.diameter[j]) + self.skin;
-                        if dx * dx + dy * dy < r * r {
+                        if dx * dx + dy * dy < r * r
+                            && self.spines_within(cols, i, j, DVec2::new(dx, dy))
+                        {
                             if count < cap {
                                 pairs[count] = j as u32;
                             }
@@ -633,6 +864,227 @@ mod tests {
             Err(Error::Capacity { have, need, .. }) => assert_eq!((have, need), (len - 1, len)),
             other => panic!("expected a capacity error, got {:?}", other.map(|b| b.2)),
         }
+    }
+
+    const M: usize = 600;
+    const ALPHA: f64 = 1.0;
+
+    /// A generator of uniform numbers in [0, 1).
+    fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
+    /// M rods of alpha 1, diameters 1 and 1.4, at a packing fraction of about 0.7 with random
+    /// centres and orientations; returns the box side.
+    fn random_rods(arena: &mut [f64; 6 * M]) -> f64 {
+        use crate::state::ColumnsMut;
+        let area = M as f64 * (0.25 * core::f64::consts::PI + ALPHA) * 1.48;
+        let l = libm::sqrt(area / 0.7);
+        let cols = ColumnsMut::split(arena, M).unwrap();
+        let mut next = uniform(11);
+        for i in 0..M {
+            cols.y[i] = (i as f64 + next()) / M as f64 * l - 0.5 * l;
+            cols.x[i] = (next() - 0.5) * l;
+            let th = core::f64::consts::PI * next();
+            (cols.ux[i], cols.uy[i]) = (libm::cos(th), libm::sin(th));
+            cols.diameter[i] = if i % 2 == 0 { 1.0 } else { 1.4 };
+        }
+        l
+    }
+
+    fn rod_reach(a: f64, b: f64) -> f64 {
+        (1.0 + ALPHA) * 0.5 * (a + b)
+    }
+
+    /// The spine distance of rods i and j, and their d.
+    fn spine_distance(view: &Columns<'_>, bx: &LeesEdwards, i: usize, j: usize) -> (f64, f64) {
+        let (dx, dy) = bx.separation(view.x[i], view.y[i], view.x[j], view.y[j]);
+        let (di, dj) = (view.diameter[i], view.diameter[j]);
+        let (ui, uj) = (
+            DVec2::new(view.ux[i], view.uy[i]),
+            DVec2::new(view.ux[j], view.uy[j]),
+        );
+        let dr = DVec2::new(dx, dy);
+        let c = spine_closest_points(dr, ui, 0.5 * ALPHA * di, uj, 0.5 * ALPHA * dj);
+        (closest_separation(dr, ui, uj, c).length(), 0.5 * (di + dj))
+    }
+
+    /// The buffers of a list by spines of M rods.
+    struct Buffers {
+        x0: [f64; M],
+        y0: [f64; M],
+        ux0: [f64; M],
+        uy0: [f64; M],
+        cells: [u32; 1024],
+        members: [u32; M],
+        row_start: [u32; M + 1],
+        nbrs: [u32; 12 * M],
+        advance: [u8; 12 * M],
+    }
+
+    impl Buffers {
+        fn new() -> Self {
+            Buffers {
+                x0: [0.0; M],
+                y0: [0.0; M],
+                ux0: [0.0; M],
+                uy0: [0.0; M],
+                cells: [0; 1024],
+                members: [0; M],
+                row_start: [0; M + 1],
+                nbrs: [0; 12 * M],
+                advance: [0; 12 * M],
+            }
+        }
+
+        fn list(&mut self, skin: f64) -> NeighbourList<'_> {
+            let settings = ListSettings {
+                skin,
+                min_cell: 0.0,
+                shear_factor: 1.5,
+                deforming: false,
+            };
+            NeighbourList::new(
+                &mut self.x0,
+                &mut self.y0,
+                &mut self.cells,
+                &mut self.members,
+                &mut self.row_start,
+                &mut self.nbrs,
+                &mut self.advance,
+                settings,
+                rod_reach(1.4, 1.4),
+            )
+            .unwrap()
+            .with_spines(&mut self.ux0, &mut self.uy0, 0.5 * ALPHA, 1.4)
+            .unwrap()
+        }
+    }
+
+    #[test]
+    fn a_list_by_spines_holds_exactly_the_pairs_whose_spines_come_within_d_plus_skin() {
+        use crate::state::ColumnsMut;
+        let skin = 0.3;
+        let mut arena = [0.0; 6 * M];
+        let l = random_rods(&mut arena);
+        let cols = ColumnsMut::split(&mut arena, M).unwrap();
+        let view = cols.view();
+        let bx = LeesEdwards::new(l, 0.3);
+        let mut bufs = Buffers::new();
+        let mut list = bufs.list(skin);
+        list.build(&view, &bx, 0.0, rod_reach, None).unwrap();
+        let (rows, pairs) = list.rows();
+        let (mut listed, mut near) = (0, 0);
+        for i in 0..M {
+            let row = &pairs[rows[i] as usize..rows[i + 1] as usize];
+            assert!(row.windows(2).all(|w| w[0] < w[1]), "row {i} sorted");
+            for j in i + 1..M {
+                let (r, d) = spine_distance(&view, &bx, i, j);
+                let limit = d + skin;
+                let within = row.contains(&(j as u32));
+                if (r / limit - 1.0).abs() < 1e-8 {
+                    continue; // inside the rounding margin: either answer is right
+                }
+                assert_eq!(
+                    within,
+                    r < limit,
+                    "pair {i} {j}: spine distance {r}, d + skin {limit}"
+                );
+                listed += within as usize;
+                let (dx, dy) = bx.separation(view.x[i], view.y[i], view.x[j], view.y[j]);
+                near += (dx * dx + dy * dy < (rod_reach(2.0 * d, 0.0) + skin).powi(2)) as usize;
+            }
+        }
+        // About 2.5 pairs per particle by spines, a third more centres within reach + skin.
+        assert!(
+            listed > 2 * M && (listed as f64) < 0.85 * near as f64,
+            "{listed} of {near}"
+        );
+    }
+
+    #[test]
+    fn a_list_by_spines_that_its_checks_keep_holds_every_touching_pair() {
+        // Random moves, rotations and shears of a built list: whenever the exact check (or the
+        // quick one, from bounds of the moves) keeps the list, every pair whose spines are now
+        // closer than d is in it. The rotations alone would bring unlisted pairs into contact
+        // (h = 0.5 to 0.7 times up to 0.4 rad against a skin of 0.2).
+        use crate::state::ColumnsMut;
+        let skin = 0.2;
+        let mut start = [0.0; 6 * M];
+        let l = random_rods(&mut start);
+        let bx0 = LeesEdwards::new(l, 0.3);
+        let mut bufs = Buffers::new();
+        let mut list = bufs.list(skin);
+        {
+            let cols = ColumnsMut::split(&mut start, M).unwrap();
+            list.build(&cols.view(), &bx0, 0.0, rod_reach, None)
+                .unwrap();
+        }
+        let mut next = uniform(5);
+        let (mut kept, mut quick_kept, mut rebuilt, mut touching) = (0, 0, 0, 0);
+        for trial in 0..400 {
+            let (step, turn) = (0.08 * next(), 0.4 * next());
+            let dg = if trial % 2 == 0 { 0.0 } else { 0.02 * next() };
+            let mut arena = start;
+            let cols = ColumnsMut::split(&mut arena, M).unwrap();
+            for i in 0..M {
+                let (a, r) = (2.0 * core::f64::consts::PI * next(), step * next());
+                cols.x[i] += dg * cols.y[i] + r * libm::cos(a);
+                cols.y[i] += r * libm::sin(a);
+                let phi = turn * (2.0 * next() - 1.0);
+                let (c, s) = (libm::cos(phi), libm::sin(phi));
+                (cols.ux[i], cols.uy[i]) = (
+                    c * cols.ux[i] - s * cols.uy[i],
+                    s * cols.ux[i] + c * cols.uy[i],
+                );
+            }
+            let view = cols.view();
+            let bx = LeesEdwards::new(l, crate::lees_edwards::advance_offset(0.3, dg));
+            let quick = list.quick_answer(&bx, dg, step, turn);
+            let m2 = list.largest_deviation2(&view, &bx, dg, 0..M);
+            let rebuild = list.answer(&bx, dg, m2);
+            if quick == Some(false) {
+                assert!(
+                    !rebuild,
+                    "trial {trial}: the quick check kept what the exact one did not"
+                );
+                quick_kept += 1;
+            }
+            if rebuild {
+                rebuilt += 1;
+                continue;
+            }
+            kept += 1;
+            let (rows, pairs) = list.rows();
+            for i in 0..M {
+                let row = &pairs[rows[i] as usize..rows[i + 1] as usize];
+                for j in i + 1..M {
+                    let (r, d) = spine_distance(&view, &bx, i, j);
+                    if r < d {
+                        touching += 1;
+                        assert!(
+                            row.contains(&(j as u32)),
+                            "trial {trial}: pair {i} {j} unlisted"
+                        );
+                    }
+                }
+            }
+        }
+        // The checks both kept and rejected lists, and the kept ones had contacts to miss.
+        assert!(
+            kept > 20 && rebuilt > 20 && quick_kept > 5,
+            "{kept} {rebuilt} {quick_kept}"
+        );
+        assert!(
+            touching > M * kept,
+            "{touching} contacts in {kept} kept lists"
+        );
     }
 
     #[test]

@@ -107,6 +107,9 @@ pub struct Layout {
     pub neighbour_capacity: usize,
     /// Contacts the implicit scheme can linearise in one step (0 for explicit schemes).
     pub contacts: usize,
+    /// The neighbour list is by spine distance, keeping the orientations of its build (two
+    /// scratch columns more; see [`NeighbourList::with_spines`]).
+    pub spine_list: bool,
 }
 
 impl Layout {
@@ -124,6 +127,7 @@ impl Layout {
             max_cells,
             neighbour_capacity,
             contacts: 0,
+            spine_list: false,
         };
         if S::IMPLICIT {
             layout.with_contacts(implicit::DEFAULT_CONTACTS_PER_PARTICLE * n)
@@ -140,6 +144,18 @@ impl Layout {
             lists: self.lists - implicit::CONTACT_U32 * self.contacts
                 + implicit::CONTACT_U32 * contacts,
             contacts,
+            ..self
+        }
+    }
+
+    /// The same layout with a neighbour list by spine distance (rods).
+    pub fn with_spine_list(self) -> Self {
+        if self.spine_list {
+            return self;
+        }
+        Layout {
+            scratch: self.scratch + 2 * self.n,
+            spine_list: true,
             ..self
         }
     }
@@ -225,6 +241,15 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     drift: f64,
     /// The largest non-affine speed of the stages evaluated so far in the current step.
     stage_speed: f64,
+    /// For a list by spines, the same for the rotations: a bound of every particle's rotation
+    /// angle since the build over the steps completed, and of the step `spin_step` so far the
+    /// largest angular speed, the longest step length and whether the list was built in it
+    /// (see [`Sim::fold_spin`]).
+    turn: f64,
+    stage_spin: f64,
+    spin_dt: f64,
+    spin_step: u64,
+    spin_built: bool,
     /// The current step's length (the attempt's, for adaptive schemes).
     step_dt: f64,
     /// Whether the list was built during the current step.
@@ -294,6 +319,14 @@ pub struct Placement {
     pub relaxation_steps: u64,
 }
 
+/// The rotation bookkeeping of a list by spines after taking in the last evaluation's angular
+/// velocities (see [`Sim::fold_spin`]).
+struct FoldedSpin {
+    turn: f64,
+    stage_spin: f64,
+    spin_dt: f64,
+}
+
 fn split<T>(buf: &mut [T], n: usize) -> (&mut [T], &mut [T]) {
     buf.split_at_mut(n)
 }
@@ -316,6 +349,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let mut expected = Layout::new::<S>(n, layout.max_cells, layout.neighbour_capacity);
         if S::IMPLICIT {
             expected = expected.with_contacts(layout.contacts);
+        }
+        if layout.spine_list {
+            expected = expected.with_spine_list();
         }
         if layout.n != n || *layout != expected {
             return Err(Error::BufferLength {
@@ -357,7 +393,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (vy, rest) = split(rest, n);
         let (w, rest) = split(rest, n);
         let (x0, rest) = split(rest, n);
-        let (y0, mut rest) = split(rest, n);
+        let (y0, rest) = split(rest, n);
+        let spines = if layout.spine_list { n } else { 0 };
+        let (ux0, rest) = split(rest, spines);
+        let (uy0, mut rest) = split(rest, spines);
         let mut saved: [&'a mut [f64]; MAX_SAVED] = Default::default();
         {
             for slot in saved.iter_mut().take(S::SAVED) {
@@ -398,9 +437,15 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             settings,
             kernel.reach(dmax, dmax),
         )?;
+        let list = if layout.spine_list {
+            list.with_spines(ux0, uy0, 0.5 * header.alpha, dmax)?
+        } else {
+            list
+        };
         if header.dt == 0.0 {
             header.dt = params.dt;
         }
+        let step0 = header.step;
         let l = if header.lx < header.ly {
             header.lx
         } else {
@@ -437,6 +482,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             max_step_displacement: params.skin,
             drift: 0.0,
             stage_speed: 0.0,
+            turn: 0.0,
+            stage_spin: 0.0,
+            spin_dt: params.dt,
+            spin_step: step0,
+            spin_built: false,
             step_dt: params.dt,
             built_in_step: false,
             par: None,
@@ -662,7 +712,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let h = &mut *self.header;
         (h.step, h.time, h.strain, h.le_offset) = (0, 0.0, 0.0, 0.0);
         self.cols.angle.fill(0.0);
-        (self.drift, self.stage_speed) = (0.0, 0.0);
+        (self.drift, self.stage_speed, self.turn, self.stage_spin) = (0.0, 0.0, 0.0, 0.0);
+        self.spin_step = 0;
         result
     }
 
@@ -913,28 +964,120 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// made Heun steps 1.6x slower.
     #[inline(never)]
     fn update_list(&mut self, bx: &LeesEdwards, strain: f64) -> Result<(), Error> {
+        if self.list.by_spines() {
+            self.fold_spin();
+        }
         let kernel = self.kernel;
         let cols = self.cols.view();
         // The positions of this stage are at most 2 dt (largest stage speed so far in this
         // step) from where the step began (stage positions go back and forth within a step).
         let bound = self.drift + 2.0 * self.step_dt * self.stage_speed;
-        let rebuild = match self.list.quick_answer(bx, strain, bound) {
+        // The same for the rotation angles (read by a list by spines).
+        let turn = self.turn + 2.0 * self.spin_dt * self.stage_spin;
+        let rebuild = match self.list.quick_answer(bx, strain, bound, turn) {
             Some(answer) => answer,
             None => {
                 // The exact check, split over the workers (a maximum: the same number).
                 let list = &self.list;
                 let deviation = |r| list.largest_deviation2(&cols, bx, strain, r);
                 let m2 = parallel::largest(self.par, cols.x.len(), &deviation);
-                self.list.answer(bx, strain, m2)
+                let rebuild = self.list.answer(bx, strain, m2);
+                if !rebuild {
+                    // Later quick answers count from this check, at these (stage) positions.
+                    self.list.kept(bx, strain, m2);
+                    (self.drift, self.turn) = (0.0, 0.0);
+                    (self.built_in_step, self.spin_built) = (true, true);
+                }
+                rebuild
             }
         };
         if rebuild {
             self.list
                 .build(&cols, bx, strain, |a, b| kernel.reach(a, b), self.par)?;
-            self.drift = 0.0;
+            (self.drift, self.turn) = (0.0, 0.0);
             self.built_in_step = true;
+            self.spin_built = true;
         }
         Ok(())
+    }
+
+    /// Accounts for the rotations since the last evaluation, for a list by spines. They were
+    /// made with that evaluation's angular velocities, still in `w` (nothing else writes it), so
+    /// each evaluation's largest |omega| is taken here, at the next one: into the step it
+    /// belongs to, whose rotations it bounds the way `drift` bounds displacements (a weighted
+    /// mean of stage velocities with positive weights, stages within twice the step of its
+    /// start). At the first evaluation of a new step the step before is closed: its rotation is
+    /// at most its length times its largest |omega|, twice that from a list built inside it.
+    /// The velocities stay in the new step's maximum too (a scheme may reuse its last stage as
+    /// the next step's first). Kept out of the step loops (like [`Sim::update_list`]): each line
+    /// there changed how the force loop was compiled.
+    fn fold_spin(&mut self) {
+        let f = self.folded_spin();
+        (self.turn, self.stage_spin, self.spin_dt) = (f.turn, f.stage_spin, f.spin_dt);
+        if self.spin_step != self.header.step {
+            (self.spin_step, self.spin_built) = (self.header.step, false);
+        }
+    }
+
+    /// What [`Sim::fold_spin`] makes of the rotation bookkeeping, without changing it.
+    fn folded_spin(&self) -> FoldedSpin {
+        let spin = self
+            .w
+            .iter()
+            .fold(0.0, |m: f64, &x| if x.abs() > m { x.abs() } else { m });
+        if self.header.step != self.spin_step {
+            let last = if spin > self.stage_spin {
+                spin
+            } else {
+                self.stage_spin
+            };
+            let f = if self.spin_built { 2.0 } else { 1.0 };
+            FoldedSpin {
+                turn: self.turn + f * self.spin_dt * last,
+                stage_spin: spin,
+                spin_dt: self.step_dt,
+            }
+        } else {
+            FoldedSpin {
+                turn: self.turn,
+                stage_spin: if spin > self.stage_spin {
+                    spin
+                } else {
+                    self.stage_spin
+                },
+                spin_dt: if self.step_dt > self.spin_dt {
+                    self.step_dt
+                } else {
+                    self.spin_dt
+                },
+            }
+        }
+    }
+
+    /// The neighbour list's two views of how far the particles (spine points, for a list by
+    /// spines) have moved from their affinely advected places since its build: the bound the
+    /// next force evaluation's quick check would use, and the exact largest deviation. The
+    /// bound is never below the deviation; `None` while no list is built. (A diagnostic: it
+    /// changes nothing.)
+    pub fn list_deviation(&self) -> Option<(f64, f64)> {
+        if !self.list.is_valid() {
+            return None;
+        }
+        let bx = self.box_at(self.header.le_offset);
+        let strain = self.header.strain;
+        let bound = self.drift + 2.0 * self.step_dt * self.stage_speed;
+        let turn = if self.list.by_spines() {
+            let f = self.folded_spin();
+            f.turn + 2.0 * f.spin_dt * f.stage_spin
+        } else {
+            0.0
+        };
+        let quick = self.list.quick_deviation(&bx, strain, bound, turn);
+        let cols = self.cols.view();
+        let exact = self
+            .list
+            .largest_deviation2(&cols, &bx, strain, 0..self.n());
+        Some((quick, libm::sqrt(exact)))
     }
 
     /// Elastic forces and torques at the current columns, accumulated into vx, vy, w.
@@ -1531,8 +1674,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             v(&mut **dx, &mut **dy, &mut **dtt),
         ];
         system.solve(&mut y, work, self.header.step)?;
-        let (mut fastest, mut d2max) = (0, 0.0);
+        let (mut fastest, mut d2max, mut turn) = (0, 0.0, 0.0);
         for i in 0..n {
+            if y.t[i].abs() > turn {
+                turn = y.t[i].abs();
+            }
             if !(y.x[i].is_finite() && y.y[i].is_finite() && y.t[i].is_finite()) {
                 return Err(Error::NonFinite {
                     step: self.header.step,
@@ -1569,6 +1715,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.advance_clock(dt, &bx1);
         // The only evaluation was at the start: the solved displacement is the whole move.
         self.drift += displacement;
+        self.turn += turn;
         Ok(())
     }
 

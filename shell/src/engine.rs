@@ -12,7 +12,7 @@ use shearsim_core::sim::{
 use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
-use crate::scene::{Composition, Integrator, Scene};
+use crate::scene::{Composition, Integrator, ListBy, Scene};
 use crate::threads::{Pool, Threads};
 
 /// What the drivers need of a simulation, whatever its kernel and scheme.
@@ -35,6 +35,9 @@ pub trait Engine {
     fn list_builds(&self) -> u64;
     /// Entries of the neighbour list as last built.
     fn listed_pairs(&self) -> usize;
+    /// The neighbour list's bound and exact value of the particles' deviation since its build
+    /// (a diagnostic, [`Sim::list_deviation`]).
+    fn list_deviation(&self) -> Option<(f64, f64)>;
     /// How the initial configuration was made (fresh starts only).
     fn placement(&self) -> Option<Placement>;
     /// Changes x of one particle by one ulp (reproducibility checks must notice).
@@ -89,6 +92,9 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     fn listed_pairs(&self) -> usize {
         Sim::listed_pairs(self)
     }
+    fn list_deviation(&self) -> Option<(f64, f64)> {
+        Sim::list_deviation(self)
+    }
     fn placement(&self) -> Option<Placement> {
         Sim::placement(self)
     }
@@ -136,18 +142,19 @@ fn max_reach(scene: &Scene) -> f64 {
     (1.0 + p.alpha) * dmax
 }
 
-/// The neighbour list's default capacity: twice the expected number of listed pairs, plus 64.
+/// The mean number of listed pairs of a uniform configuration with isotropic orientations, by
+/// centres and by spines.
 ///
 /// A particle of diameter d_a sees on average n_b / area particles of diameter d_b per unit area,
-/// and lists those within its pair reach (1 + alpha)(d_a + d_b)/2 plus the skin, each pair once:
-/// E = sum_ab n_a n_b pi (reach_ab + skin)^2 / (2 area) pairs. (This is the count of the dense
-/// sheared states, 2.58 per particle for the bidisperse disks at phi = 0.84, measured 2.58, and
-/// of the random start; the contact peak of g(r) adds little at the list range.) Twice that holds
-/// a region twice as dense as the mean, or every pair at the largest reach; the 64 cover the
-/// fluctuations of a small system, where they are large, and no list holds more than the
-/// N (N - 1) / 2 pairs there are. A list that still overflows is an error naming the scene field
-/// to raise (the count is not a result: any capacity that holds the list gives the same bits).
-fn pair_capacity(diameters: &[f64], alpha: f64, skin: f64, area: f64) -> usize {
+/// each pair listed once. By centres the list holds those within the pair reach
+/// (1 + alpha)(d_a + d_b)/2 plus the skin, a disk of area pi (reach_ab + skin)^2. By spines it
+/// holds those whose spines (half-lengths h = alpha d / 2) come closer than rho = d_ab + skin:
+/// the centre of j then lies in the Minkowski sum of the two spines and a disk of radius rho,
+/// of area pi rho^2 + 4 rho (h_a + h_b) + 4 h_a h_b |sin theta|, and |sin theta| averages 2/pi
+/// over isotropic orientations (aligned rods list fewer). Either mean is
+/// sum_ab n_a n_b area_ab / (2 area).
+fn mean_pairs(diameters: &[f64], alpha: f64, skin: f64, area: f64) -> (f64, f64) {
+    use std::f64::consts::PI;
     // The distinct diameters and how many particles have each (a scene has one or two).
     let mut kinds: Vec<(f64, f64)> = Vec::new();
     for &d in diameters {
@@ -156,16 +163,42 @@ fn pair_capacity(diameters: &[f64], alpha: f64, skin: f64, area: f64) -> usize {
             None => kinds.push((d, 1.0)),
         }
     }
-    let mut expected = 0.0;
+    let (mut centres, mut spines) = (0.0, 0.0);
     for &(da, na) in &kinds {
         for &(db, nb) in &kinds {
-            let range = (1.0 + alpha) * 0.5 * (da + db) + skin;
-            expected += na * nb * std::f64::consts::PI * range * range / (2.0 * area);
+            let d = 0.5 * (da + db);
+            let range = (1.0 + alpha) * d + skin;
+            let (rho, ha, hb) = (d + skin, 0.5 * alpha * da, 0.5 * alpha * db);
+            let swept = PI * rho * rho + 4.0 * rho * (ha + hb) + 8.0 / PI * ha * hb;
+            centres += na * nb * PI * range * range / (2.0 * area);
+            spines += na * nb * swept / (2.0 * area);
         }
     }
-    let n = diameters.len();
-    let all = n * (n - 1) / 2;
-    ((2.0 * expected).ceil() as usize + 64).min(all)
+    (centres, spines)
+}
+
+/// The neighbour list's default capacity: twice the mean number of listed pairs
+/// ([`mean_pairs`]), plus 64.
+///
+/// The mean is the count of the random start and close to that of the dense sheared states
+/// (2.58 per particle for the bidisperse disks at phi = 0.84, measured 2.58; the contact peak of
+/// g(r) adds little at the list range). Twice that holds a region twice as dense as the mean, or
+/// every pair at the largest reach; the 64 cover the fluctuations of a small system, where they
+/// are large, and no list holds more than the N (N - 1) / 2 pairs there are. A list that still
+/// overflows is an error naming the scene field to raise (the count is not a result: any
+/// capacity that holds the list gives the same bits).
+fn pair_capacity(mean: f64, n: usize) -> usize {
+    ((2.0 * mean).ceil() as usize + 64).min(n * (n - 1) / 2)
+}
+
+/// Whether the scene's list is by spines: as asked, or, for `auto`, when that lists at least
+/// 10% fewer pairs on average.
+fn list_by_spines(scene: &Scene, centres: f64, spines: f64) -> bool {
+    match scene.neighbours.list_by {
+        ListBy::Centres => false,
+        ListBy::Spines => true,
+        ListBy::Auto => scene.particles.alpha > 0.0 && spines < 0.9 * centres,
+    }
 }
 
 impl Buffers {
@@ -210,9 +243,11 @@ impl Buffers {
                 }
             }
         }
+        let (centres, spines) = mean_pairs(&diameters, p.alpha, scene.neighbours.skin, l * l);
+        let by_spines = list_by_spines(scene, centres, spines);
         let capacity = match scene.neighbours.pairs_per_particle {
             Some(c) => (c * n as f64).ceil() as usize,
-            None => pair_capacity(&diameters, p.alpha, scene.neighbours.skin, l * l),
+            None => pair_capacity(if by_spines { spines } else { centres }, n),
         };
         let layout = match scene.run.integrator {
             Integrator::Euler => Layout::new::<Euler>(n, max_cells, capacity),
@@ -226,6 +261,11 @@ impl Buffers {
                     None => layout,
                 }
             }
+        };
+        let layout = if by_spines {
+            layout.with_spine_list()
+        } else {
+            layout
         };
         let mut arena = vec![0.0; layout.arena];
         {

@@ -261,6 +261,22 @@ pub struct Neighbours {
     pub pairs_per_particle: Option<f64>,
     /// Capacity of the implicit integrator's contact list, contacts per particle (default 4).
     pub contacts_per_particle: Option<f64>,
+    /// Which pairs the list holds: by centre distance, by spine distance (long rods: fewer
+    /// pairs), or the one expected to hold fewer. Changes speed, never results.
+    #[serde(default)]
+    pub list_by: ListBy,
+}
+
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum ListBy {
+    /// Spines when that lists at least 10% fewer pairs (alpha above about 0.1), else centres.
+    #[default]
+    Auto,
+    /// Centres closer than the pair reach (1 + alpha) d plus the skin.
+    Centres,
+    /// Spines closer than d plus the skin.
+    Spines,
 }
 
 fn default_skin() -> f64 {
@@ -274,6 +290,7 @@ impl Default for Neighbours {
             cell_size: 0.0,
             pairs_per_particle: None,
             contacts_per_particle: None,
+            list_by: ListBy::Auto,
         }
     }
 }
