@@ -6,8 +6,9 @@ use glam::DVec2;
 use shearsim::engine::{with_engine, Buffers, Start};
 use shearsim::scene::Scene;
 use shearsim::threads::Threads;
-use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
+use shearsim_core::contact::{Disk, PairKernel, PairLanes, Spherocylinder};
 use shearsim_core::distributions::{count_words, ContactAngles};
+use shearsim_core::lanes::F2;
 use shearsim_core::lees_edwards::LeesEdwards;
 use shearsim_core::neighbours::{ListSettings, NeighbourList};
 use shearsim_core::state::Columns;
@@ -168,6 +169,28 @@ fn kernels(c: &mut Criterion) {
         }
         acc
     }
+    // The form the unobserved rod loops use from N = 4096 (SpherocylinderLanes): two listed
+    // pairs per evaluation, the forces chosen, no branch.
+    fn run_lanes<K: PairKernel>(k: K, pairs: &[(DVec2, DVec2, DVec2)]) -> f64 {
+        let mut acc = 0.0;
+        for two in pairs.chunks_exact(2) {
+            let ((a, ui_a, uj_a), (b, ui_b, uj_b)) = (two[0], two[1]);
+            let lanes = PairLanes {
+                dx: F2::new(a.x, b.x),
+                dy: F2::new(a.y, b.y),
+                uix: F2::new(ui_a.x, ui_b.x),
+                uiy: F2::new(ui_a.y, ui_b.y),
+                ujx: F2::new(uj_a.x, uj_b.x),
+                ujy: F2::new(uj_a.y, uj_b.y),
+                di: F2::splat(1.0),
+                dj: F2::splat(1.4),
+            };
+            for c in k.listed2(&lanes) {
+                acc += c.force.x + c.torque_i;
+            }
+        }
+        acc
+    }
     g.bench_function("disk", |b| {
         b.iter_batched(|| (), |_| run(Disk, &pairs), BatchSize::SmallInput)
     });
@@ -178,6 +201,13 @@ fn kernels(c: &mut Criterion) {
         b.iter_batched(
             || (),
             |_| run(Spherocylinder::new(1.0), &pairs),
+            BatchSize::SmallInput,
+        )
+    });
+    g.bench_function("spherocylinder_alpha1_lanes", |b| {
+        b.iter_batched(
+            || (),
+            |_| run_lanes(Spherocylinder::new(1.0).in_lanes(), &pairs),
             BatchSize::SmallInput,
         )
     });

@@ -11,7 +11,8 @@
 
 use glam::DVec2;
 
-use crate::spine_distance::{closest_separation, spine_closest_points};
+use crate::lanes::F2;
+use crate::spine_distance::{closest_separation, spine_closest_points, spine_closest_points2};
 use crate::K_E;
 
 /// Spine distances at or below this fraction of d count as crossed spines (or coincident centres):
@@ -65,6 +66,45 @@ impl Contact {
     }
 }
 
+/// Two listed pairs, one per lane: the minimum-image vector from i to j, the orientations and
+/// the diameters.
+#[derive(Clone, Copy)]
+pub struct PairLanes {
+    pub dx: F2,
+    pub dy: F2,
+    pub uix: F2,
+    pub uiy: F2,
+    pub ujx: F2,
+    pub ujy: F2,
+    pub di: F2,
+    pub dj: F2,
+}
+
+/// The two contacts of a lane evaluation: force (fx, fy), torques, r (infinity where the pair
+/// does not touch), d and the arm of i.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn contacts2(fx: F2, fy: F2, ti: F2, tj: F2, r: F2, d: F2, ax: F2, ay: F2) -> [Contact; 2] {
+    let lane = |k: usize| {
+        let pick = |v: F2| if k == 0 { v.lanes().0 } else { v.lanes().1 };
+        Contact {
+            force: DVec2::new(pick(fx), pick(fy)),
+            torque_i: pick(ti),
+            torque_j: pick(tj),
+            r: pick(r),
+            d: pick(d),
+            arm_i: DVec2::new(pick(ax), pick(ay)),
+        }
+    };
+    [lane(0), lane(1)]
+}
+
+/// [`push`] in two lanes.
+#[inline(always)]
+fn push2(r: F2, d: F2) -> F2 {
+    F2::splat(K_E) * (d - r) / (d * d * r)
+}
+
 /// A pair interaction of the 2D engine. `dr` is the minimum-image vector from i to j.
 pub trait PairKernel: Copy + Sync {
     /// Whether contacts exert torques: false lets the dynamics skip the torque columns' use.
@@ -84,6 +124,25 @@ pub trait PairKernel: Copy + Sync {
     #[inline(always)]
     fn listed(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Contact {
         self.contact(dr, ui, uj, di, dj).unwrap_or(Contact::APART)
+    }
+    /// Whether the loops that only need forces evaluate the listed pairs two at a time with
+    /// [`PairKernel::listed2`], every test a lane mask. A choice of speed made per scene (the
+    /// kernel type), so a scene without lanes compiles no lane code into its loop.
+    const LANES: bool = false;
+    /// Two listed pairs, one per lane: for each, the contact of [`PairKernel::contact`] with the
+    /// same bits where that gives one, and zero force and torques with r >= d where it does not.
+    #[inline(always)]
+    fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
+        let one = |k: usize| {
+            let lane = |v: F2| if k == 0 { v.lanes().0 } else { v.lanes().1 };
+            let (dr, ui, uj) = (
+                DVec2::new(lane(p.dx), lane(p.dy)),
+                DVec2::new(lane(p.uix), lane(p.uiy)),
+                DVec2::new(lane(p.ujx), lane(p.ujy)),
+            );
+            self.listed(dr, ui, uj, lane(p.di), lane(p.dj))
+        };
+        [one(0), one(1)]
     }
 }
 
@@ -163,6 +222,80 @@ impl Spherocylinder {
         Spherocylinder {
             half_alpha: 0.5 * alpha,
         }
+    }
+
+    /// The same rods with the pair loop in lanes. The lanes compute the closest points of every
+    /// listed pair, which the branches skip for the pairs the bound rejects: where the branch
+    /// predictor learns a step's outcomes (which repeat from step to step, up to about 1000
+    /// particles) the branches are faster, beyond it the lanes (README, Performance).
+    pub fn in_lanes(self) -> SpherocylinderLanes {
+        SpherocylinderLanes(self)
+    }
+}
+
+/// [`Spherocylinder`] whose loops that only add forces evaluate two listed pairs at a time
+/// without branches ([`PairKernel::LANES`]). A type of its own, not a parameter of
+/// `Spherocylinder`: a generic kernel is compiled in the crate that uses it, and that changed
+/// how the branchy rods' force loop was compiled (the paper's Heun at N = 1024 took 88 ns per
+/// particle-step instead of 76).
+#[derive(Clone, Copy, Debug)]
+pub struct SpherocylinderLanes(pub Spherocylinder);
+
+impl PairKernel for SpherocylinderLanes {
+    const TORQUES: bool = true;
+    const LANES: bool = true;
+
+    #[inline(always)]
+    fn reach(&self, di: f64, dj: f64) -> f64 {
+        self.0.reach(di, dj)
+    }
+
+    #[inline(always)]
+    fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact> {
+        self.0.contact(dr, ui, uj, di, dj)
+    }
+
+    /// [`Spherocylinder::contact`] of two pairs with every test a lane mask: the bound and the
+    /// closest points are computed for every listed pair, and what the branches would skip is
+    /// chosen away. The same operations in the same order as the scalar kernel, lane by lane.
+    #[inline(always)]
+    fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
+        let d = F2::splat(0.5) * (p.di + p.dj);
+        let half_alpha = F2::splat(self.0.half_alpha);
+        let (hi, hj) = (half_alpha * p.di, half_alpha * p.dj);
+        let reach = hi + hj + d;
+        let (dx, dy) = (p.dx, p.dy);
+        let near = (dx * dx + dy * dy).ge(reach * reach).complement();
+        let sin = (p.uix * p.ujy - p.uiy * p.ujx).abs();
+        let off_i = (p.uix * dy - p.uiy * dx).abs() - hj * sin;
+        let off_j = (p.ujx * dy - p.ujy * dx).abs() - hi * sin;
+        let bound = F2::select(off_i.gt(off_j), off_i, off_j);
+        let near = near.and(bound.ge(d * F2::splat(SEPARATION_MARGIN)).complement());
+        let (s, t) = spine_closest_points2(dx, dy, p.uix, p.uiy, hi, p.ujx, p.ujy, hj);
+        let wx = p.uix * s - dx - p.ujx * t;
+        let wy = p.uiy * s - dy - p.ujy * t;
+        let r2 = wx * wx + wy * wy;
+        let touching = near.and(r2.ge(d * d).complement());
+        let r = r2.sqrt();
+        let (ax, ay) = (p.uix * s, p.uiy * s);
+        let pushes = touching.and(r.le(F2::splat(CROSSING_FRACTION) * d).complement());
+        let k = push2(r, d);
+        let zero = F2::splat(0.0);
+        let (fx, fy) = (wx * k, wy * k);
+        let torque_i = ax * fy - ay * fx;
+        let (ajx, ajy) = (p.ujx * t, p.ujy * t);
+        let torque_j = ajy * fx - ajx * fy;
+        let keep = |v: F2| F2::select(pushes, v, zero);
+        contacts2(
+            keep(fx),
+            keep(fy),
+            keep(torque_i),
+            keep(torque_j),
+            F2::select(touching, r, F2::splat(f64::INFINITY)),
+            d,
+            ax,
+            ay,
+        )
     }
 }
 
@@ -316,6 +449,111 @@ mod tests {
             assert!(
                 touching > 50 && apart > 50,
                 "{touching} touching, {apart} apart"
+            );
+        }
+    }
+
+    /// One listed pair: offset, orientations, diameters.
+    type Case = (DVec2, DVec2, DVec2, f64, f64);
+
+    /// Checks [`PairKernel::listed2`] against [`PairKernel::contact`] on every case, each in
+    /// both lanes (paired with the next case): the same bits where `contact` gives a contact,
+    /// zero force and torques with r >= d where it does not. Returns (touching, apart).
+    fn lanes_match_contact<K: PairKernel>(k: K, cases: &[Case]) -> (usize, usize) {
+        let (mut touching, mut apart) = (0, 0);
+        for m in 0..cases.len() {
+            let other = cases[(m + 1) % cases.len()];
+            for (lane, (a, b)) in [(0, (cases[m], other)), (1, (other, cases[m]))] {
+                let lanes = PairLanes {
+                    dx: F2::new(a.0.x, b.0.x),
+                    dy: F2::new(a.0.y, b.0.y),
+                    uix: F2::new(a.1.x, b.1.x),
+                    uiy: F2::new(a.1.y, b.1.y),
+                    ujx: F2::new(a.2.x, b.2.x),
+                    ujy: F2::new(a.2.y, b.2.y),
+                    di: F2::new(a.3, b.3),
+                    dj: F2::new(a.4, b.4),
+                };
+                let got = k.listed2(&lanes)[lane];
+                let (dr, ui, uj, di, dj) = cases[m];
+                let bits = |c: &Contact| {
+                    [
+                        c.force.x, c.force.y, c.torque_i, c.torque_j, c.r, c.d, c.arm_i.x,
+                        c.arm_i.y,
+                    ]
+                    .map(f64::to_bits)
+                };
+                match k.contact(dr, ui, uj, di, dj) {
+                    Some(c) => {
+                        touching += 1;
+                        assert_eq!(
+                            bits(&got),
+                            bits(&c),
+                            "case {m}, lane {lane}: {dr} {ui} {uj}"
+                        );
+                    }
+                    None => {
+                        apart += 1;
+                        assert!(
+                            got.force == DVec2::ZERO && got.torque_i == 0.0 && got.torque_j == 0.0,
+                            "case {m}, lane {lane}: {dr} {ui} {uj}"
+                        );
+                        assert!(got.r >= 0.5 * (di + dj), "case {m}: r {}", got.r);
+                    }
+                }
+            }
+        }
+        (touching, apart)
+    }
+
+    #[test]
+    fn the_rod_lanes_give_the_contacts_bits_and_zero_force_when_apart() {
+        // A grid of offsets (within reach and just past it) and orientations, with parallel,
+        // antiparallel and perpendicular pairs, crossing spines and coincident centres.
+        const M: usize = 24 * 24 * 40 + 8;
+        let mut cases = [(DVec2::ZERO, DVec2::X, DVec2::Y, 1.0, 1.0); M];
+        for alpha in [0.001, 0.5, 1.0, 3.0] {
+            let k = Spherocylinder::new(alpha).in_lanes();
+            let (di, dj) = (1.0, 1.4);
+            let mut m = 0;
+            for a in 0..24 {
+                for b in 0..24 {
+                    let ui = DVec2::from_angle(a as f64 * 0.2618);
+                    let uj = match b {
+                        0 => ui,
+                        1 => -ui,
+                        2 => ui.perp(),
+                        _ => DVec2::from_angle(b as f64 * 0.1309 + 0.01),
+                    };
+                    for step in 0..40 {
+                        let dir = DVec2::from_angle(step as f64 * 0.157);
+                        let dr = dir * (k.reach(di, dj) * (1.0 + (step % 21) as f64) / 20.0);
+                        cases[m] = (dr, ui, uj, di, dj);
+                        m += 1;
+                    }
+                }
+            }
+            for (dr, ui, uj) in [
+                (DVec2::ZERO, DVec2::X, DVec2::X),
+                (DVec2::ZERO, DVec2::X, DVec2::Y),
+                (DVec2::new(0.1, 0.05), DVec2::X, DVec2::Y),
+                (DVec2::new(0.0, 1.2), DVec2::X, DVec2::X),
+                (
+                    DVec2::new(0.0, 1.2 * (1.0 - f64::EPSILON)),
+                    DVec2::X,
+                    DVec2::X,
+                ),
+                (DVec2::new(0.3, 1.1), DVec2::X, -DVec2::X),
+                (DVec2::new(2.0, 0.0), DVec2::X, DVec2::X),
+                (DVec2::new(1e-9, 0.5), DVec2::Y, DVec2::X),
+            ] {
+                cases[m] = (dr, ui, uj, di, dj);
+                m += 1;
+            }
+            let (touching, apart) = lanes_match_contact(k, &cases[..m]);
+            assert!(
+                touching > 2000 && apart > 2000,
+                "alpha {alpha}: {touching} touching, {apart} apart"
             );
         }
     }

@@ -1,5 +1,6 @@
 //! Two f64 lanes: packed square roots, divisions and products for the loops over particles
-//! (the orientation update: a square root and four divisions per particle).
+//! (the orientation update: a square root and four divisions per particle) and over listed
+//! pairs (two pairs per evaluation, comparisons as lane masks and selects instead of branches).
 //!
 //! The compiler cannot vectorise a loop that calls `libm::sqrt` (it is inline assembly on x86),
 //! and `f64::sqrt` is not in `core`, so those loops use these two-lane values instead. Every
@@ -66,6 +67,54 @@ mod imp {
         pub fn sqrt(self) -> F2 {
             F2(unsafe { _mm_sqrt_pd(self.0) })
         }
+        #[inline(always)]
+        pub fn gt(self, o: F2) -> M2 {
+            M2(unsafe { _mm_cmpgt_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn lt(self, o: F2) -> M2 {
+            M2(unsafe { _mm_cmplt_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn le(self, o: F2) -> M2 {
+            M2(unsafe { _mm_cmple_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn ge(self, o: F2) -> M2 {
+            M2(unsafe { _mm_cmpge_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn ne(self, o: F2) -> M2 {
+            M2(unsafe { _mm_cmpneq_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn abs(self) -> F2 {
+            F2(unsafe { _mm_andnot_pd(_mm_set1_pd(-0.0), self.0) })
+        }
+        #[inline(always)]
+        pub fn negated(self) -> F2 {
+            F2(unsafe { _mm_xor_pd(_mm_set1_pd(-0.0), self.0) })
+        }
+        /// `a` in the lanes where `m` holds, `b` in the others.
+        #[inline(always)]
+        pub fn select(m: M2, a: F2, b: F2) -> F2 {
+            F2(unsafe { _mm_or_pd(_mm_and_pd(m.0, a.0), _mm_andnot_pd(m.0, b.0)) })
+        }
+    }
+
+    /// A lane mask (all bits set where the comparison holds).
+    #[derive(Clone, Copy)]
+    pub struct M2(__m128d);
+
+    impl M2 {
+        #[inline(always)]
+        pub fn and(self, o: M2) -> M2 {
+            M2(unsafe { _mm_and_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn complement(self) -> M2 {
+            M2(unsafe { _mm_xor_pd(self.0, _mm_castsi128_pd(_mm_set1_epi32(-1))) })
+        }
     }
 }
 
@@ -114,6 +163,54 @@ mod imp {
         #[inline(always)]
         pub fn sqrt(self) -> F2 {
             F2(unsafe { vsqrtq_f64(self.0) })
+        }
+        #[inline(always)]
+        pub fn gt(self, o: F2) -> M2 {
+            M2(unsafe { vcgtq_f64(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn lt(self, o: F2) -> M2 {
+            M2(unsafe { vcltq_f64(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn le(self, o: F2) -> M2 {
+            M2(unsafe { vcleq_f64(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn ge(self, o: F2) -> M2 {
+            M2(unsafe { vcgeq_f64(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn ne(self, o: F2) -> M2 {
+            M2(unsafe { vceqq_f64(self.0, o.0) }).complement()
+        }
+        #[inline(always)]
+        pub fn abs(self) -> F2 {
+            F2(unsafe { vabsq_f64(self.0) })
+        }
+        #[inline(always)]
+        pub fn negated(self) -> F2 {
+            F2(unsafe { vnegq_f64(self.0) })
+        }
+        /// `a` in the lanes where `m` holds, `b` in the others.
+        #[inline(always)]
+        pub fn select(m: M2, a: F2, b: F2) -> F2 {
+            F2(unsafe { vbslq_f64(m.0, a.0, b.0) })
+        }
+    }
+
+    /// A lane mask (all bits set where the comparison holds).
+    #[derive(Clone, Copy)]
+    pub struct M2(uint64x2_t);
+
+    impl M2 {
+        #[inline(always)]
+        pub fn and(self, o: M2) -> M2 {
+            M2(unsafe { vandq_u64(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn complement(self) -> M2 {
+            M2(unsafe { vreinterpretq_u64_u32(vmvnq_u32(vreinterpretq_u32_u64(self.0))) })
         }
     }
 }
@@ -167,10 +264,58 @@ mod imp {
         pub fn sqrt(self) -> F2 {
             F2(libm::sqrt(self.0), libm::sqrt(self.1))
         }
+        #[inline(always)]
+        pub fn gt(self, o: F2) -> M2 {
+            M2(self.0 > o.0, self.1 > o.1)
+        }
+        #[inline(always)]
+        pub fn lt(self, o: F2) -> M2 {
+            M2(self.0 < o.0, self.1 < o.1)
+        }
+        #[inline(always)]
+        pub fn le(self, o: F2) -> M2 {
+            M2(self.0 <= o.0, self.1 <= o.1)
+        }
+        #[inline(always)]
+        pub fn ge(self, o: F2) -> M2 {
+            M2(self.0 >= o.0, self.1 >= o.1)
+        }
+        #[inline(always)]
+        pub fn ne(self, o: F2) -> M2 {
+            M2(self.0 != o.0, self.1 != o.1)
+        }
+        #[inline(always)]
+        pub fn abs(self) -> F2 {
+            F2(libm::fabs(self.0), libm::fabs(self.1))
+        }
+        #[inline(always)]
+        pub fn negated(self) -> F2 {
+            F2(-self.0, -self.1)
+        }
+        /// `a` in the lanes where `m` holds, `b` in the others.
+        #[inline(always)]
+        pub fn select(m: M2, a: F2, b: F2) -> F2 {
+            F2(if m.0 { a.0 } else { b.0 }, if m.1 { a.1 } else { b.1 })
+        }
+    }
+
+    /// A lane mask.
+    #[derive(Clone, Copy)]
+    pub struct M2(bool, bool);
+
+    impl M2 {
+        #[inline(always)]
+        pub fn and(self, o: M2) -> M2 {
+            M2(self.0 && o.0, self.1 && o.1)
+        }
+        #[inline(always)]
+        pub fn complement(self) -> M2 {
+            M2(!self.0, !self.1)
+        }
     }
 }
 
-pub use imp::F2;
+pub use imp::{F2, M2};
 
 macro_rules! binary {
     ($trait:ident, $method:ident, $lane:ident) => {
@@ -188,13 +333,32 @@ binary!(Sub, sub, minus);
 binary!(Mul, mul, times);
 binary!(Div, div, over);
 
+impl core::ops::Neg for F2 {
+    type Output = F2;
+    #[inline(always)]
+    fn neg(self) -> F2 {
+        F2::negated(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // the NaN lanes are the point
     fn lanes_are_the_scalar_operations() {
-        let vals = [2.0, 0.7, 1e-300, 3.0e5, 0.0, -1.5, 1.0 / 3.0];
+        let vals = [
+            2.0,
+            0.7,
+            1e-300,
+            3.0e5,
+            0.0,
+            -0.0,
+            -1.5,
+            1.0 / 3.0,
+            f64::NAN,
+        ];
         for &a in &vals {
             for &b in &vals {
                 let (x, y) = (F2::new(a, b), F2::new(b, a));
@@ -210,6 +374,17 @@ mod tests {
                 if a >= 0.0 && b >= 0.0 {
                     same(x.sqrt(), (libm::sqrt(a), libm::sqrt(b)));
                 }
+                same(-x, (-a, -b));
+                same(x.abs(), (libm::fabs(a), libm::fabs(b)));
+                let pick = |m: M2| F2::select(m, x, y);
+                let sel = |c: bool, d: bool| (if c { a } else { b }, if d { b } else { a });
+                same(pick(x.gt(y)), sel(a > b, b > a));
+                same(pick(x.lt(y)), sel(a < b, b < a));
+                same(pick(x.le(y)), sel(a <= b, b <= a));
+                same(pick(x.ge(y)), sel(a >= b, b >= a));
+                same(pick(x.ne(y)), sel(a != b, b != a));
+                same(pick(x.gt(y).complement()), sel(!(a > b), !(b > a)));
+                same(pick(x.ge(y).and(x.le(y))), sel(a == b, b == a));
             }
         }
     }

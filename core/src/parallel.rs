@@ -24,8 +24,9 @@ use core::ops::Range;
 
 use glam::DVec2;
 
-use crate::contact::{Contact, PairKernel};
+use crate::contact::{Contact, PairKernel, PairLanes};
 use crate::dynamics::{HostFlow, HostRotation};
+use crate::lanes::F2;
 use crate::lees_edwards::LeesEdwards;
 use crate::state::{Columns, ColumnsMut};
 
@@ -51,9 +52,9 @@ pub struct PairLoop<'c, K: PairKernel> {
 impl<K: PairKernel> PairLoop<'_, K> {
     /// Shows every listed overlapping pair (i, j) of the rows `rows` with `want(j)`, in order,
     /// to `f` with its minimum-image vector from i to j; stops at the first pair closer than the
-    /// overlap limit. With `every_listed`, a kernel that is [`PairKernel::BRANCH_FREE`] shows
-    /// `f` every listed pair, those that do not touch with zero force (for loops that only add
-    /// forces).
+    /// overlap limit. With `every_listed`, a kernel that is [`PairKernel::BRANCH_FREE`] or
+    /// [`PairKernel::LANES`] shows `f` every listed pair, those that do not touch with zero
+    /// force (for loops that only add forces).
     #[inline(always)]
     pub fn for_rows<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
         &self,
@@ -62,6 +63,9 @@ impl<K: PairKernel> PairLoop<'_, K> {
         want: W,
         mut f: F,
     ) -> Result<(), TooClose> {
+        if K::LANES && every_listed {
+            return self.for_rows_in_lanes(rows, want, f);
+        }
         let c = &self.cols;
         let n = c.x.len();
         // Every column cut to n: one bounds check of j below then covers all of them.
@@ -113,6 +117,88 @@ impl<K: PairKernel> PairLoop<'_, K> {
                     i += 1;
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// [`PairLoop::for_rows`] for a kernel in [`PairKernel::LANES`]: two listed pairs at a time,
+    /// the first of the two waiting in `held`. Each pair is shown to `f` in list order, so the
+    /// sums come out as in the scalar loop. A function of its own, so that the scalar loop of
+    /// the other kernels compiles as it did without it.
+    #[inline(always)]
+    fn for_rows_in_lanes<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
+        &self,
+        rows: Range<usize>,
+        want: W,
+        mut f: F,
+    ) -> Result<(), TooClose> {
+        let n = self.cols.x.len();
+        let (p0, p1) = (
+            self.row_start[rows.start] as usize,
+            self.row_start[rows.end] as usize,
+        );
+        let (nbrs, advance) = (&self.nbrs[p0..p1], &self.advance[p0..p1]);
+        let mut i = rows.start;
+        while i < rows.end && self.row_start[i + 1] as usize <= p0 {
+            i += 1;
+        }
+        let mut held: Option<(usize, usize)> = None;
+        for (k, (&j, &step)) in nbrs.iter().zip(advance).enumerate() {
+            let j = j as usize;
+            assert!(i < n && j < n);
+            if want(j) {
+                match held.take() {
+                    None => held = Some((i, j)),
+                    Some(first) => self.show_two(&mut f, first, (i, j), true)?,
+                }
+            }
+            i += step as usize;
+            if step == u8::MAX {
+                let next = p0 + k + 1;
+                while i < n && self.row_start[i + 1] as usize <= next {
+                    i += 1;
+                }
+            }
+        }
+        if let Some(last) = held {
+            self.show_two(&mut f, last, last, false)?;
+        }
+        Ok(())
+    }
+
+    /// Evaluates the listed pairs a = (i, j) and b in lanes and shows them to `f` in this order
+    /// (only a unless `both`), stopping at a pair closer than the overlap limit.
+    #[inline(always)]
+    fn show_two<F: FnMut(usize, usize, DVec2, &Contact)>(
+        &self,
+        f: &mut F,
+        a: (usize, usize),
+        b: (usize, usize),
+        both: bool,
+    ) -> Result<(), TooClose> {
+        let c = &self.cols;
+        let (dax, day) = self.bx.separation(c.x[a.0], c.y[a.0], c.x[a.1], c.y[a.1]);
+        let (dbx, dby) = self.bx.separation(c.x[b.0], c.y[b.0], c.x[b.1], c.y[b.1]);
+        let lanes = PairLanes {
+            dx: F2::new(dax, dbx),
+            dy: F2::new(day, dby),
+            uix: F2::new(c.ux[a.0], c.ux[b.0]),
+            uiy: F2::new(c.uy[a.0], c.uy[b.0]),
+            ujx: F2::new(c.ux[a.1], c.ux[b.1]),
+            ujy: F2::new(c.uy[a.1], c.uy[b.1]),
+            di: F2::new(c.diameter[a.0], c.diameter[b.0]),
+            dj: F2::new(c.diameter[a.1], c.diameter[b.1]),
+        };
+        let [ca, cb] = self.kernel.listed2(&lanes);
+        if ca.r < self.min_fraction * ca.d {
+            return Err((a.0, a.1, ca.overlap()));
+        }
+        f(a.0, a.1, DVec2::new(dax, day), &ca);
+        if both {
+            if cb.r < self.min_fraction * cb.d {
+                return Err((b.0, b.1, cb.overlap()));
+            }
+            f(b.0, b.1, DVec2::new(dbx, dby), &cb);
         }
         Ok(())
     }

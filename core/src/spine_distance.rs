@@ -11,6 +11,8 @@
 
 use glam::DVec2;
 
+use crate::lanes::F2;
+
 /// Below this 1 - (u_i . u_j)^2 the spines are treated as parallel: the angle between them is
 /// below about 1e-7, where the general formula loses every digit to cancellation.
 pub const PARALLEL_EPS: f64 = 1e-14;
@@ -65,6 +67,44 @@ pub fn spine_closest_points(dr: DVec2, ui: DVec2, hi: f64, uj: DVec2, hj: f64) -
         s = clamp(p + b * t, hi);
     }
     ClosestPoints { s, t }
+}
+
+/// [`clamp`] in two lanes.
+#[inline(always)]
+fn clamp2(v: F2, h: F2) -> F2 {
+    let v = F2::select(v.gt(h), h, v);
+    F2::select(v.lt(-h), -h, v)
+}
+
+/// [`spine_closest_points`] of two pairs, one per lane: (s, t) with the same bits. Both the
+/// general and the parallel case are computed and the lane's case chosen.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn spine_closest_points2(
+    dx: F2,
+    dy: F2,
+    uix: F2,
+    uiy: F2,
+    hi: F2,
+    ujx: F2,
+    ujy: F2,
+    hj: F2,
+) -> (F2, F2) {
+    let b = uix * ujx + uiy * ujy;
+    let p = uix * dx + uiy * dy;
+    let q = ujx * dx + ujy * dy;
+    let den = F2::splat(1.0) - b * b;
+    let general = clamp2((p - b * q) / den, hi);
+    let (lo, up) = (p - hj, p + hj);
+    let lo = F2::select(lo.gt(-hi), lo, -hi);
+    let up = F2::select(up.lt(hi), up, hi);
+    let end = F2::select(p.gt(F2::splat(0.0)), hi, -hi);
+    let parallel = F2::select(lo.le(up), F2::splat(0.5) * (lo + up), end);
+    let s = F2::select(den.gt(F2::splat(PARALLEL_EPS)), general, parallel);
+    let t_free = b * s - q;
+    let t = clamp2(t_free, hj);
+    let s = F2::select(t.ne(t_free), clamp2(p + b * t, hi), s);
+    (s, t)
 }
 
 /// The vector from the closest point on spine j to the closest point on spine i: p_i - p_j.

@@ -1,7 +1,7 @@
 //! From a scene to a running core simulation: the buffers (allocated once, here), the choice of
 //! contact kernel and integrator (monomorphised), and an object-safe handle for the drivers.
 
-use shearsim_core::contact::{Disk, PairKernel, Spherocylinder};
+use shearsim_core::contact::{Disk, PairKernel, Spherocylinder, SpherocylinderLanes};
 use shearsim_core::distributions::ContactAngles;
 use shearsim_core::dynamics::HostFlow;
 use shearsim_core::init;
@@ -317,6 +317,14 @@ pub enum Start {
     AsIs,
 }
 
+/// From this many rods on, the pair loops that only add forces evaluate two listed pairs at a
+/// time in lanes, without branches ([`Spherocylinder::in_lanes`]; the same bits). Below it the
+/// branch predictor learns each step's outcomes, which repeat from step to step, and the
+/// branches are faster: pinned bench pairs gave alpha = 0.001 at N = 1024 42.7 ns per
+/// particle-step with branches, 59.8 in lanes; at N = 4096 about even, at 16384 the lanes
+/// ahead (README, Performance).
+const RODS_IN_LANES_FROM: usize = 4096;
+
 /// Builds the simulation of `scene` over `bufs` and hands it to `f`.
 pub fn with_engine<R>(
     scene: &Scene,
@@ -382,6 +390,18 @@ pub fn with_engine<R>(
     let flow = (!lees_edwards).then_some(host);
     let relax = (scene.particles.relax_steps, scene.particles.relax_dt);
     let (p, m, a) = (&params, (max_overlap, flow), (adaptive, relax));
+    if alpha > 0.0 && scene.particles.n >= RODS_IN_LANES_FROM {
+        let lanes = rods.in_lanes();
+        type Lanes = SpherocylinderLanes;
+        match scene.run.integrator {
+            Integrator::Euler => return go::<Lanes, Euler, R>(bufs, lanes, p, m, a, start, f),
+            Integrator::Heun => return go::<Lanes, Heun, R>(bufs, lanes, p, m, a, start, f),
+            Integrator::Rk4 => return go::<Lanes, Rk4, R>(bufs, lanes, p, m, a, start, f),
+            Integrator::Bs23 => return go::<Lanes, Bs23, R>(bufs, lanes, p, m, a, start, f),
+            // Its force loop records the contacts: no lanes there.
+            Integrator::Implicit => {}
+        }
+    }
     match (alpha == 0.0, scene.run.integrator) {
         (true, Integrator::Euler) => go::<Disk, Euler, R>(bufs, Disk, p, m, a, start, f),
         (true, Integrator::Heun) => go::<Disk, Heun, R>(bufs, Disk, p, m, a, start, f),
