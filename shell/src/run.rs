@@ -50,6 +50,8 @@ pub struct RunReport {
     pub ns_per_particle_step: f64,
     pub particle_steps_per_second: f64,
     pub list_builds: u64,
+    /// What the neighbour list holds: pairs by "centres" or by "spines" (neighbours.list_by).
+    pub list_by: String,
     pub bytes_per_particle: f64,
     /// Threads of the pair loop.
     pub threads: usize,
@@ -312,6 +314,11 @@ fn execute(
 ) -> Result<RunReport, RunError> {
     let scene_toml = crate::scene::to_toml(scene);
     let bytes_per_particle = bufs.layout.bytes_per_particle();
+    let list_by = if bufs.layout.spine_list {
+        "spines"
+    } else {
+        "centres"
+    };
     let mut trace = if opts.trace {
         Some(TraceWriter::create(trace_path, &scene_toml, sequence).map_err(|e| RunError(e.0))?)
     } else {
@@ -410,6 +417,7 @@ fn execute(
         ns_per_particle_step: driven.wall_seconds * 1e9 / (steps as f64 * n as f64),
         particle_steps_per_second: steps as f64 * n as f64 / driven.wall_seconds,
         list_builds: builds,
+        list_by: list_by.into(),
         bytes_per_particle,
         threads: opts.threads.0,
         placement: match placement {
@@ -519,8 +527,8 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     let _ = writeln!(out, "initial configuration: {}", r.placement);
     let _ = writeln!(
         out,
-        "neighbour list builds: {}, memory {:.0} bytes per particle",
-        r.list_builds, r.bytes_per_particle
+        "neighbour list (by {}) builds: {}, memory {:.0} bytes per particle",
+        r.list_by, r.list_builds, r.bytes_per_particle
     );
     let _ = writeln!(
         out,
