@@ -1,8 +1,10 @@
 //! The rods' pair loop in lanes (`SpherocylinderLanes`, which `shearsim` uses from N = 4096 on)
 //! gives the bits of the branchy loop of `Spherocylinder`: over a dense sheared run from the
 //! random start (deep overlaps, crossing-free placement, parallel and crossing-close pairs), with
-//! Euler and Heun, listed by centres and by spines, on one and two threads. The lane kernel's
-//! own test (core/src/contact.rs) compares single pair evaluations bit for bit.
+//! Euler and Heun, listed by centres and by spines, on one and two threads, with and without
+//! sifting out the pairs beyond the reach first (`in_lanes(sift)`; `shearsim` sifts a list by
+//! centres). The lane kernel's own test (core/src/contact.rs) compares single pair evaluations
+//! bit for bit.
 
 use shearsim::threads::{Pool, Threads};
 use shearsim_core::contact::{PairKernel, Spherocylinder};
@@ -56,17 +58,24 @@ fn the_lane_loop_gives_the_bits_of_the_branchy_loop() {
         let rods = Spherocylinder::new(alpha);
         for spines in [false, true] {
             for threads in [1, 2] {
-                let case = format!("alpha {alpha}, by spines {spines}, {threads} threads");
-                assert_eq!(
-                    hashes::<_, Euler>(rods, alpha, spines, threads),
-                    hashes::<_, Euler>(rods.in_lanes(), alpha, spines, threads),
-                    "Euler, {case}"
-                );
-                assert_eq!(
-                    hashes::<_, Heun>(rods, alpha, spines, threads),
-                    hashes::<_, Heun>(rods.in_lanes(), alpha, spines, threads),
-                    "Heun, {case}"
-                );
+                let euler = hashes::<_, Euler>(rods, alpha, spines, threads);
+                let heun = hashes::<_, Heun>(rods, alpha, spines, threads);
+                for sift in [false, true] {
+                    let case = format!(
+                        "alpha {alpha}, by spines {spines}, {threads} threads, sift {sift}"
+                    );
+                    let lanes = rods.in_lanes(sift);
+                    assert_eq!(
+                        euler,
+                        hashes::<_, Euler>(lanes, alpha, spines, threads),
+                        "Euler, {case}"
+                    );
+                    assert_eq!(
+                        heun,
+                        hashes::<_, Heun>(lanes, alpha, spines, threads),
+                        "Heun, {case}"
+                    );
+                }
             }
         }
     }

@@ -207,7 +207,7 @@ fn kernels(c: &mut Criterion) {
     g.bench_function("spherocylinder_alpha1_lanes", |b| {
         b.iter_batched(
             || (),
-            |_| run_lanes(Spherocylinder::new(1.0).in_lanes(), &pairs),
+            |_| run_lanes(Spherocylinder::new(1.0).in_lanes(false), &pairs),
             BatchSize::SmallInput,
         )
     });

@@ -129,6 +129,13 @@ pub trait PairKernel: Copy + Sync {
     /// [`PairKernel::listed2`], every test a lane mask. A choice of speed made per scene (the
     /// kernel type), so a scene without lanes compiles no lane code into its loop.
     const LANES: bool = false;
+    /// Whether the lane loop first leaves out the listed pairs whose centres are beyond
+    /// [`PairKernel::reach`] (where [`PairKernel::listed2`] gives zero force), without a branch,
+    /// and evaluates only the others in lanes: worth it where the list holds many such pairs.
+    #[inline(always)]
+    fn sifts(&self) -> bool {
+        false
+    }
     /// Two listed pairs, one per lane: for each, the contact of [`PairKernel::contact`] with the
     /// same bits where that gives one, and zero force and torques with r >= d where it does not.
     #[inline(always)]
@@ -225,11 +232,14 @@ impl Spherocylinder {
     }
 
     /// The same rods with the pair loop in lanes. The lanes compute the closest points of every
-    /// listed pair, which the branches skip for the pairs the bound rejects: where the branch
-    /// predictor learns a step's outcomes (which repeat from step to step, up to about 1000
-    /// particles) the branches are faster, beyond it the lanes (README, Performance).
-    pub fn in_lanes(self) -> SpherocylinderLanes {
-        SpherocylinderLanes(self)
+    /// pair they are given, which the branches skip for the pairs the bound rejects: where the
+    /// branch predictor learns a step's outcomes (which repeat from step to step, up to about
+    /// 1000 particles) the branches are faster, beyond it the lanes (README, Performance). With
+    /// `sift` the pairs whose centres are beyond the reach are left out first
+    /// ([`PairKernel::sifts`]): for a list by centres, whose skin holds a quarter of its pairs
+    /// there at alpha = 0.001, not for a list by spines, where that costs more than it saves.
+    pub fn in_lanes(self, sift: bool) -> SpherocylinderLanes {
+        SpherocylinderLanes { rods: self, sift }
     }
 }
 
@@ -239,20 +249,29 @@ impl Spherocylinder {
 /// how the branchy rods' force loop was compiled (the paper's Heun at N = 1024 took 88 ns per
 /// particle-step instead of 76).
 #[derive(Clone, Copy, Debug)]
-pub struct SpherocylinderLanes(pub Spherocylinder);
+pub struct SpherocylinderLanes {
+    pub rods: Spherocylinder,
+    /// [`PairKernel::sifts`].
+    pub sift: bool,
+}
 
 impl PairKernel for SpherocylinderLanes {
     const TORQUES: bool = true;
     const LANES: bool = true;
 
     #[inline(always)]
+    fn sifts(&self) -> bool {
+        self.sift
+    }
+
+    #[inline(always)]
     fn reach(&self, di: f64, dj: f64) -> f64 {
-        self.0.reach(di, dj)
+        self.rods.reach(di, dj)
     }
 
     #[inline(always)]
     fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact> {
-        self.0.contact(dr, ui, uj, di, dj)
+        self.rods.contact(dr, ui, uj, di, dj)
     }
 
     /// [`Spherocylinder::contact`] of two pairs with every test a lane mask: the bound and the
@@ -261,7 +280,7 @@ impl PairKernel for SpherocylinderLanes {
     #[inline(always)]
     fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
         let d = F2::splat(0.5) * (p.di + p.dj);
-        let half_alpha = F2::splat(self.0.half_alpha);
+        let half_alpha = F2::splat(self.rods.half_alpha);
         let (hi, hj) = (half_alpha * p.di, half_alpha * p.dj);
         let reach = hi + hj + d;
         let (dx, dy) = (p.dx, p.dy);
@@ -513,7 +532,7 @@ mod tests {
         const M: usize = 24 * 24 * 40 + 8;
         let mut cases = [(DVec2::ZERO, DVec2::X, DVec2::Y, 1.0, 1.0); M];
         for alpha in [0.001, 0.5, 1.0, 3.0] {
-            let k = Spherocylinder::new(alpha).in_lanes();
+            let k = Spherocylinder::new(alpha).in_lanes(false);
             let (di, dj) = (1.0, 1.4);
             let mut m = 0;
             for a in 0..24 {

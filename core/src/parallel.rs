@@ -121,16 +121,75 @@ impl<K: PairKernel> PairLoop<'_, K> {
         Ok(())
     }
 
-    /// [`PairLoop::for_rows`] for a kernel in [`PairKernel::LANES`]: two listed pairs at a time,
-    /// the first of the two waiting in `held`. Each pair is shown to `f` in list order, so the
-    /// sums come out as in the scalar loop. A function of its own, so that the scalar loop of
-    /// the other kernels compiles as it did without it.
+    /// [`PairLoop::for_rows`] for a kernel in [`PairKernel::LANES`]: the listed pairs two at a
+    /// time in lanes. With [`PairKernel::sifts`] the entries go through a cheap test first, without
+    /// a branch: the pairs whose centres are within the reach are written to a short batch
+    /// (every entry is written, the count grows by the test's outcome), and the batch is
+    /// evaluated in lanes. The pairs left out are beyond the reach, where the kernel gives zero
+    /// force, and adding zero changes no sum (the sums start at +0). Either way the pairs are
+    /// shown to `f` in list order, so the sums come out as in the scalar loop. A function of its
+    /// own, so that the scalar loop of the other kernels compiles as it did without it.
     #[inline(always)]
     fn for_rows_in_lanes<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
         &self,
         rows: Range<usize>,
         want: W,
         mut f: F,
+    ) -> Result<(), TooClose> {
+        let c = &self.cols;
+        let n = c.x.len();
+        let (x, y, dia) = (&c.x[..n], &c.y[..n], &c.diameter[..n]);
+        let candidate = |i: usize, j: usize| {
+            let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
+            Candidate {
+                i: i as u32,
+                j: j as u32,
+                dx,
+                dy,
+            }
+        };
+        if !self.kernel.sifts() {
+            let mut held: Option<Candidate> = None;
+            self.walk_entries(rows, |i, j| {
+                if want(j) {
+                    let b = candidate(i, j);
+                    match held.take() {
+                        None => held = Some(b),
+                        Some(a) => self.show_two(&mut f, &a, &b, true)?,
+                    }
+                }
+                Ok(())
+            })?;
+            return match held {
+                Some(last) => self.show_two(&mut f, &last, &last, false),
+                None => Ok(()),
+            };
+        }
+        let mut batch = [Candidate::default(); BATCH];
+        let mut m = 0;
+        self.walk_entries(rows, |i, j| {
+            let b = candidate(i, j);
+            let reach = self.kernel.reach(dia[i], dia[j]) * REACH_MARGIN;
+            // `>=` and not `<`: a NaN separation is not far and stays in (the kernel reports it).
+            let far = b.dx * b.dx + b.dy * b.dy >= reach * reach;
+            batch[m] = b;
+            m += (!far & want(j)) as usize;
+            if m == BATCH {
+                self.show_batch(&mut f, &batch)?;
+                m = 0;
+            }
+            Ok(())
+        })?;
+        self.show_batch(&mut f, &batch[..m])
+    }
+
+    /// Shows `g` the entries (row i, j) of the rows `rows` in list order (the lane loops' walk:
+    /// one flat loop, the row carried along by the row steps, as in [`PairLoop::for_rows`]).
+    #[inline(always)]
+    fn walk_entries<G: FnMut(usize, usize) -> Result<(), TooClose>>(
+        &self,
+        rows: Range<usize>,
+        mut g: G,
     ) -> Result<(), TooClose> {
         let n = self.cols.x.len();
         let (p0, p1) = (
@@ -142,16 +201,10 @@ impl<K: PairKernel> PairLoop<'_, K> {
         while i < rows.end && self.row_start[i + 1] as usize <= p0 {
             i += 1;
         }
-        let mut held: Option<(usize, usize)> = None;
         for (k, (&j, &step)) in nbrs.iter().zip(advance).enumerate() {
             let j = j as usize;
             assert!(i < n && j < n);
-            if want(j) {
-                match held.take() {
-                    None => held = Some((i, j)),
-                    Some(first) => self.show_two(&mut f, first, (i, j), true)?,
-                }
-            }
+            g(i, j)?;
             i += step as usize;
             if step == u8::MAX {
                 let next = p0 + k + 1;
@@ -160,48 +213,78 @@ impl<K: PairKernel> PairLoop<'_, K> {
                 }
             }
         }
-        if let Some(last) = held {
-            self.show_two(&mut f, last, last, false)?;
+        Ok(())
+    }
+
+    /// Evaluates the pairs of a batch two at a time in lanes and shows them to `f` in order,
+    /// stopping at a pair closer than the overlap limit.
+    #[inline(always)]
+    fn show_batch<F: FnMut(usize, usize, DVec2, &Contact)>(
+        &self,
+        f: &mut F,
+        batch: &[Candidate],
+    ) -> Result<(), TooClose> {
+        let mut pairs = batch.chunks_exact(2);
+        for two in &mut pairs {
+            self.show_two(f, &two[0], &two[1], true)?;
+        }
+        if let [last] = pairs.remainder() {
+            self.show_two(f, last, last, false)?;
         }
         Ok(())
     }
 
-    /// Evaluates the listed pairs a = (i, j) and b in lanes and shows them to `f` in this order
-    /// (only a unless `both`), stopping at a pair closer than the overlap limit.
+    /// Evaluates the pairs a and b in lanes and shows them to `f` in this order (only a unless
+    /// `both`), stopping at a pair closer than the overlap limit.
     #[inline(always)]
     fn show_two<F: FnMut(usize, usize, DVec2, &Contact)>(
         &self,
         f: &mut F,
-        a: (usize, usize),
-        b: (usize, usize),
+        a: &Candidate,
+        b: &Candidate,
         both: bool,
     ) -> Result<(), TooClose> {
         let c = &self.cols;
-        let (dax, day) = self.bx.separation(c.x[a.0], c.y[a.0], c.x[a.1], c.y[a.1]);
-        let (dbx, dby) = self.bx.separation(c.x[b.0], c.y[b.0], c.x[b.1], c.y[b.1]);
+        let (ai, aj, bi, bj) = (a.i as usize, a.j as usize, b.i as usize, b.j as usize);
         let lanes = PairLanes {
-            dx: F2::new(dax, dbx),
-            dy: F2::new(day, dby),
-            uix: F2::new(c.ux[a.0], c.ux[b.0]),
-            uiy: F2::new(c.uy[a.0], c.uy[b.0]),
-            ujx: F2::new(c.ux[a.1], c.ux[b.1]),
-            ujy: F2::new(c.uy[a.1], c.uy[b.1]),
-            di: F2::new(c.diameter[a.0], c.diameter[b.0]),
-            dj: F2::new(c.diameter[a.1], c.diameter[b.1]),
+            dx: F2::new(a.dx, b.dx),
+            dy: F2::new(a.dy, b.dy),
+            uix: F2::new(c.ux[ai], c.ux[bi]),
+            uiy: F2::new(c.uy[ai], c.uy[bi]),
+            ujx: F2::new(c.ux[aj], c.ux[bj]),
+            ujy: F2::new(c.uy[aj], c.uy[bj]),
+            di: F2::new(c.diameter[ai], c.diameter[bi]),
+            dj: F2::new(c.diameter[aj], c.diameter[bj]),
         };
         let [ca, cb] = self.kernel.listed2(&lanes);
         if ca.r < self.min_fraction * ca.d {
-            return Err((a.0, a.1, ca.overlap()));
+            return Err((ai, aj, ca.overlap()));
         }
-        f(a.0, a.1, DVec2::new(dax, day), &ca);
+        f(ai, aj, DVec2::new(a.dx, a.dy), &ca);
         if both {
             if cb.r < self.min_fraction * cb.d {
-                return Err((b.0, b.1, cb.overlap()));
+                return Err((bi, bj, cb.overlap()));
             }
-            f(b.0, b.1, DVec2::new(dbx, dby), &cb);
+            f(bi, bj, DVec2::new(b.dx, b.dy), &cb);
         }
         Ok(())
     }
+}
+
+/// Listed pairs the lane loop gathers before evaluating them ([`PairLoop::for_rows`] in lanes).
+const BATCH: usize = 64;
+
+/// The batch's test keeps the pairs within the list's reach times this: the kernel computes its
+/// own reach with other roundings, and the few pairs the margin keeps get zero force there.
+const REACH_MARGIN: f64 = 1.0 + 1e-9;
+
+/// A listed pair in the lane loop's batch: the particles and the minimum-image vector i to j.
+#[derive(Clone, Copy, Default)]
+struct Candidate {
+    i: u32,
+    j: u32,
+    dx: f64,
+    dy: f64,
 }
 
 /// What the velocity loop reads: V = host flow + mobility times the elastic force (and the

@@ -391,7 +391,7 @@ pub fn with_engine<R>(
     let relax = (scene.particles.relax_steps, scene.particles.relax_dt);
     let (p, m, a) = (&params, (max_overlap, flow), (adaptive, relax));
     if alpha > 0.0 && scene.particles.n >= RODS_IN_LANES_FROM {
-        let lanes = rods.in_lanes();
+        let lanes = rods.in_lanes(!bufs.layout.spine_list);
         type Lanes = SpherocylinderLanes;
         match scene.run.integrator {
             Integrator::Euler => return go::<Lanes, Euler, R>(bufs, lanes, p, m, a, start, f),
