@@ -1,4 +1,4 @@
-//! The rods' pair loop in lanes (`SpherocylinderLanes`, which `shearsim` uses from N = 4096 on)
+//! The rods' pair loop in lanes (`SpherocylinderLanes`, which `shearsim` uses from N = 2048 on)
 //! gives the bits of the branchy loop of `Spherocylinder`: over a dense sheared run from the
 //! random start (deep overlaps, crossing-free placement, parallel and crossing-close pairs), with
 //! Euler and Heun, listed by centres and by spines, on one and two threads, with and without

@@ -320,10 +320,12 @@ pub enum Start {
 /// From this many rods on, the pair loops that only add forces evaluate two listed pairs at a
 /// time in lanes, without branches ([`Spherocylinder::in_lanes`]; the same bits). Below it the
 /// branch predictor learns each step's outcomes, which repeat from step to step, and the
-/// branches are faster: pinned bench pairs gave alpha = 0.001 at N = 1024 42.7 ns per
-/// particle-step with branches, 59.8 in lanes; at N = 4096 about even, at 16384 the lanes
-/// ahead (README, Performance).
-const RODS_IN_LANES_FROM: usize = 4096;
+/// branches are faster. Pinned bench pairs (README, Performance) on an AMD EPYC, with the lanes
+/// sifting a list by centres: alpha = 0.001 at N = 1536 73.7 ns per particle-step with branches,
+/// 76.1 in lanes; at 2048 115.5 and 76.2, at 3072 93.7 and 73.3 (alpha = 1: 80.5 / 85.3, 91.8 /
+/// 81.3, 104.5 / 85.0). On the Intel Xeon before the sifting, N = 1024 gave 42.7 and 59.8, and
+/// N = 4096 about even.
+const RODS_IN_LANES_FROM: usize = 2048;
 
 /// Builds the simulation of `scene` over `bufs` and hands it to `f`.
 pub fn with_engine<R>(
