@@ -1,15 +1,31 @@
-//! The rods' pair loop in lanes (`SpherocylinderLanes`, which `shearsim` uses from N = 2048 on)
-//! gives the bits of the branchy loop of `Spherocylinder`: over a dense sheared run from the
+//! The rods' loops that only add forces give the bits of the plain branchy loop: the two-stage
+//! loop of `Spherocylinder` (geometry of the listed pairs into a batch of touching pairs, then
+//! their square roots and divisions) and the lane loop of `SpherocylinderLanes` (which `shearsim`
+//! uses from N = 2048 on), with and without sifting out the pairs beyond the reach first
+//! (`in_lanes(sift)`; `shearsim` sifts a list by centres). Over a dense sheared run from the
 //! random start (deep overlaps, crossing-free placement, parallel and crossing-close pairs), with
-//! Euler and Heun, listed by centres and by spines, on one and two threads, with and without
-//! sifting out the pairs beyond the reach first (`in_lanes(sift)`; `shearsim` sifts a list by
-//! centres). The lane kernel's own test (core/src/contact.rs) compares single pair evaluations
-//! bit for bit.
+//! Euler and Heun, listed by centres and by spines, on one and two threads. The lane kernel's
+//! own test (core/src/contact.rs) compares single pair evaluations bit for bit.
 
+use glam::DVec2;
 use shearsim::threads::{Pool, Threads};
-use shearsim_core::contact::{PairKernel, Spherocylinder};
+use shearsim_core::contact::{Contact, PairKernel, Spherocylinder};
 use shearsim_core::sim::{Euler, Heun, Params, Scheme};
 use shearsim_tests::Owned;
+
+/// The rods with the plain loop: one pair at a time, its contact at once (not staged).
+#[derive(Clone, Copy)]
+struct OneStage(Spherocylinder);
+
+impl PairKernel for OneStage {
+    const TORQUES: bool = true;
+    fn reach(&self, di: f64, dj: f64) -> f64 {
+        self.0.reach(di, dj)
+    }
+    fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact> {
+        self.0.contact(dr, ui, uj, di, dj)
+    }
+}
 
 /// The state hash every 100 steps of 600 from the random start.
 fn hashes<K: PairKernel, S: Scheme>(
@@ -53,13 +69,24 @@ fn hashes<K: PairKernel, S: Scheme>(
 }
 
 #[test]
-fn the_lane_loop_gives_the_bits_of_the_branchy_loop() {
+fn the_staged_and_lane_loops_give_the_bits_of_the_plain_loop() {
     for alpha in [0.001, 1.0] {
         let rods = Spherocylinder::new(alpha);
         for spines in [false, true] {
             for threads in [1, 2] {
-                let euler = hashes::<_, Euler>(rods, alpha, spines, threads);
-                let heun = hashes::<_, Heun>(rods, alpha, spines, threads);
+                let euler = hashes::<_, Euler>(OneStage(rods), alpha, spines, threads);
+                let heun = hashes::<_, Heun>(OneStage(rods), alpha, spines, threads);
+                let case = format!("alpha {alpha}, by spines {spines}, {threads} threads");
+                assert_eq!(
+                    euler,
+                    hashes::<_, Euler>(rods, alpha, spines, threads),
+                    "Euler, two stages, {case}"
+                );
+                assert_eq!(
+                    heun,
+                    hashes::<_, Heun>(rods, alpha, spines, threads),
+                    "Heun, two stages, {case}"
+                );
                 for sift in [false, true] {
                     let case = format!(
                         "alpha {alpha}, by spines {spines}, {threads} threads, sift {sift}"

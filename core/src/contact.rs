@@ -66,6 +66,48 @@ impl Contact {
     }
 }
 
+/// A touching pair before its force: the separation w of the closest points (from spine j's
+/// point to spine i's), its square, the contact distance and the arms of the closest points.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Touch {
+    pub w: DVec2,
+    pub r2: f64,
+    pub d: f64,
+    pub arm_i: DVec2,
+    pub arm_j: DVec2,
+}
+
+impl Touch {
+    /// The contact: the second stage of [`Spherocylinder::contact`].
+    #[inline(always)]
+    pub fn contact(&self) -> Contact {
+        let (r, d, arm_i) = (libm::sqrt(self.r2), self.d, self.arm_i);
+        if r <= CROSSING_FRACTION * d {
+            return Contact {
+                force: DVec2::ZERO,
+                torque_i: 0.0,
+                torque_j: 0.0,
+                r,
+                d,
+                arm_i,
+            };
+        }
+        let force = self.w * push(r, d);
+        // tau_i = (p_i - r_i) x F, tau_j = (p_j - r_j) x (-F).
+        let torque_i = arm_i.x * force.y - arm_i.y * force.x;
+        let arm_j = self.arm_j;
+        let torque_j = arm_j.y * force.x - arm_j.x * force.y;
+        Contact {
+            force,
+            torque_i,
+            torque_j,
+            r,
+            d,
+            arm_i,
+        }
+    }
+}
+
 /// Two listed pairs, one per lane: the minimum-image vector from i to j, the orientations and
 /// the diameters.
 #[derive(Clone, Copy)]
@@ -135,6 +177,18 @@ pub trait PairKernel: Copy + Sync {
     #[inline(always)]
     fn sifts(&self) -> bool {
         false
+    }
+    /// Whether the loops that only need forces evaluate the listed pairs in two stages: the
+    /// geometry of each pair ([`PairKernel::touch`], with its branches) into a short batch of the
+    /// touching pairs, then the square roots, divisions and forces of the batch
+    /// ([`Touch::contact`]), which do not wait for one another. Only a choice of speed: the
+    /// same numbers as [`PairKernel::contact`], shown in list order.
+    const STAGED: bool = false;
+    /// The first stage of [`PairKernel::contact`] for a kernel that is [`PairKernel::STAGED`]:
+    /// `None` where that gives `None`, else what [`Touch::contact`] turns into its contact.
+    #[inline(always)]
+    fn touch(&self, _dr: DVec2, _ui: DVec2, _uj: DVec2, _di: f64, _dj: f64) -> Option<Touch> {
+        None
     }
     /// Two listed pairs, one per lane: for each, the contact of [`PairKernel::contact`] with the
     /// same bits where that gives one, and zero force and torques with r >= d where it does not.
@@ -320,6 +374,7 @@ impl PairKernel for SpherocylinderLanes {
 
 impl PairKernel for Spherocylinder {
     const TORQUES: bool = true;
+    const STAGED: bool = true;
 
     #[inline(always)]
     fn reach(&self, di: f64, dj: f64) -> f64 {
@@ -328,6 +383,11 @@ impl PairKernel for Spherocylinder {
 
     #[inline(always)]
     fn contact(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Contact> {
+        self.touch(dr, ui, uj, di, dj).map(|t| t.contact())
+    }
+
+    #[inline(always)]
+    fn touch(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Touch> {
         let d = 0.5 * (di + dj);
         let (hi, hj) = (self.half_alpha * di, self.half_alpha * dj);
         let reach = hi + hj + d;
@@ -351,30 +411,12 @@ impl PairKernel for Spherocylinder {
         if r2 >= d * d {
             return None;
         }
-        let r = libm::sqrt(r2);
-        let arm_i = ui * c.s;
-        if r <= CROSSING_FRACTION * d {
-            return Some(Contact {
-                force: DVec2::ZERO,
-                torque_i: 0.0,
-                torque_j: 0.0,
-                r,
-                d,
-                arm_i,
-            });
-        }
-        let force = w * push(r, d);
-        // tau_i = (p_i - r_i) x F, tau_j = (p_j - r_j) x (-F).
-        let torque_i = arm_i.x * force.y - arm_i.y * force.x;
-        let arm_j = uj * c.t;
-        let torque_j = arm_j.y * force.x - arm_j.x * force.y;
-        Some(Contact {
-            force,
-            torque_i,
-            torque_j,
-            r,
+        Some(Touch {
+            w,
+            r2,
             d,
-            arm_i,
+            arm_i: ui * c.s,
+            arm_j: uj * c.t,
         })
     }
 }

@@ -24,7 +24,7 @@ use core::ops::Range;
 
 use glam::DVec2;
 
-use crate::contact::{Contact, PairKernel, PairLanes};
+use crate::contact::{Contact, PairKernel, PairLanes, Touch};
 use crate::dynamics::{HostFlow, HostRotation};
 use crate::lanes::F2;
 use crate::lees_edwards::LeesEdwards;
@@ -65,6 +65,9 @@ impl<K: PairKernel> PairLoop<'_, K> {
     ) -> Result<(), TooClose> {
         if K::LANES && every_listed {
             return self.for_rows_in_lanes(rows, want, f);
+        }
+        if K::STAGED && every_listed {
+            return self.for_rows_staged(rows, want, f);
         }
         let c = &self.cols;
         let n = c.x.len();
@@ -183,6 +186,72 @@ impl<K: PairKernel> PairLoop<'_, K> {
         self.show_batch(&mut f, &batch[..m])
     }
 
+    /// [`PairLoop::for_rows`] for a kernel that is [`PairKernel::STAGED`]: the geometry of the
+    /// listed pairs first, the touching ones into a short batch, then their contacts, shown to
+    /// `f` in list order (so the sums come out as in the one-stage loop). The square root and
+    /// the division of a contact wait for each other; in the batch the next contact's do not
+    /// wait for this one's.
+    #[inline(always)]
+    fn for_rows_staged<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
+        &self,
+        rows: Range<usize>,
+        want: W,
+        mut f: F,
+    ) -> Result<(), TooClose> {
+        let c = &self.cols;
+        let n = c.x.len();
+        let (x, y, ux, uy, dia) = (
+            &c.x[..n],
+            &c.y[..n],
+            &c.ux[..n],
+            &c.uy[..n],
+            &c.diameter[..n],
+        );
+        let mut batch = [Staged::default(); STAGED_BATCH];
+        let mut m = 0;
+        self.walk_entries(rows, |i, j| {
+            if want(j) {
+                let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
+                let dr = DVec2::new(dx, dy);
+                let (ui, uj) = (DVec2::new(ux[i], uy[i]), DVec2::new(ux[j], uy[j]));
+                if let Some(touch) = self.kernel.touch(dr, ui, uj, dia[i], dia[j]) {
+                    batch[m] = Staged {
+                        i: i as u32,
+                        j: j as u32,
+                        dr,
+                        touch,
+                    };
+                    m += 1;
+                    if m == STAGED_BATCH {
+                        self.show_staged(&mut f, &batch)?;
+                        m = 0;
+                    }
+                }
+            }
+            Ok(())
+        })?;
+        self.show_staged(&mut f, &batch[..m])
+    }
+
+    /// The contacts of a batch of touching pairs, shown to `f` in order, stopping at a pair
+    /// closer than the overlap limit.
+    #[inline(always)]
+    fn show_staged<F: FnMut(usize, usize, DVec2, &Contact)>(
+        &self,
+        f: &mut F,
+        batch: &[Staged],
+    ) -> Result<(), TooClose> {
+        for s in batch {
+            let (i, j) = (s.i as usize, s.j as usize);
+            let c = s.touch.contact();
+            if c.r < self.min_fraction * c.d {
+                return Err((i, j, c.overlap()));
+            }
+            f(i, j, s.dr, &c);
+        }
+        Ok(())
+    }
+
     /// Shows `g` the entries (row i, j) of the rows `rows` in list order (the lane loops' walk:
     /// one flat loop, the row carried along by the row steps, as in [`PairLoop::for_rows`]).
     #[inline(always)]
@@ -277,6 +346,19 @@ const BATCH: usize = 64;
 /// The batch's test keeps the pairs within the list's reach times this: the kernel computes its
 /// own reach with other roundings, and the few pairs the margin keeps get zero force there.
 const REACH_MARGIN: f64 = 1.0 + 1e-9;
+
+/// Touching pairs the staged loop gathers before their contacts.
+const STAGED_BATCH: usize = 64;
+
+/// A touching pair in the staged loop's batch: the particles, the minimum-image vector i to j
+/// and the first stage of its contact.
+#[derive(Clone, Copy, Default)]
+struct Staged {
+    i: u32,
+    j: u32,
+    dr: DVec2,
+    touch: Touch,
+}
 
 /// A listed pair in the lane loop's batch: the particles and the minimum-image vector i to j.
 #[derive(Clone, Copy, Default)]
