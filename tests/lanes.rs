@@ -68,40 +68,42 @@ fn hashes<K: PairKernel, S: Scheme>(
         .collect()
 }
 
+/// Euler's and Heun's hashes with `kernel` against the plain loop's (`plain`), named `what`.
+fn same_as<K: PairKernel>(
+    plain: &[Vec<u64>; 2],
+    kernel: K,
+    alpha: f64,
+    spines: bool,
+    threads: usize,
+    what: &str,
+) {
+    let case = format!("alpha {alpha}, by spines {spines}, {threads} threads, {what}");
+    assert_eq!(
+        plain[0],
+        hashes::<_, Euler>(kernel, alpha, spines, threads),
+        "Euler, {case}"
+    );
+    assert_eq!(
+        plain[1],
+        hashes::<_, Heun>(kernel, alpha, spines, threads),
+        "Heun, {case}"
+    );
+}
+
 #[test]
 fn the_staged_and_lane_loops_give_the_bits_of_the_plain_loop() {
     for alpha in [0.001, 1.0] {
         let rods = Spherocylinder::new(alpha);
         for spines in [false, true] {
             for threads in [1, 2] {
-                let euler = hashes::<_, Euler>(OneStage(rods), alpha, spines, threads);
-                let heun = hashes::<_, Heun>(OneStage(rods), alpha, spines, threads);
-                let case = format!("alpha {alpha}, by spines {spines}, {threads} threads");
-                assert_eq!(
-                    euler,
-                    hashes::<_, Euler>(rods, alpha, spines, threads),
-                    "Euler, two stages, {case}"
-                );
-                assert_eq!(
-                    heun,
-                    hashes::<_, Heun>(rods, alpha, spines, threads),
-                    "Heun, two stages, {case}"
-                );
+                let plain = [
+                    hashes::<_, Euler>(OneStage(rods), alpha, spines, threads),
+                    hashes::<_, Heun>(OneStage(rods), alpha, spines, threads),
+                ];
+                same_as(&plain, rods, alpha, spines, threads, "two stages");
                 for sift in [false, true] {
-                    let case = format!(
-                        "alpha {alpha}, by spines {spines}, {threads} threads, sift {sift}"
-                    );
-                    let lanes = rods.in_lanes(sift);
-                    assert_eq!(
-                        euler,
-                        hashes::<_, Euler>(lanes, alpha, spines, threads),
-                        "Euler, {case}"
-                    );
-                    assert_eq!(
-                        heun,
-                        hashes::<_, Heun>(lanes, alpha, spines, threads),
-                        "Heun, {case}"
-                    );
+                    let what = format!("lanes, sift {sift}");
+                    same_as(&plain, rods.in_lanes(sift), alpha, spines, threads, &what);
                 }
             }
         }
