@@ -268,9 +268,6 @@ fn push(r: f64, d: f64) -> f64 {
     K_E * (d - r) / (d * d * r)
 }
 
-/// Pairs whose lower bound of the spine distance exceeds d by this factor cannot touch.
-const SEPARATION_MARGIN: f64 = 1.0 + 1e-9;
-
 /// Spherocylinders of asphericity alpha: spine length A = alpha D.
 #[derive(Clone, Copy, Debug)]
 pub struct Spherocylinder {
@@ -285,10 +282,11 @@ impl Spherocylinder {
         }
     }
 
-    /// The same rods with the pair loop in lanes. The lanes compute the closest points of every
-    /// pair they are given, which the branches skip for the pairs the bound rejects: where the
-    /// branch predictor learns a step's outcomes (which repeat from step to step, up to about
-    /// 1000 particles) the branches are faster, beyond it the lanes (README, Performance). With
+    /// The same rods with the pair loop in lanes. The lanes compute every listed pair's contact
+    /// and choose away what does not touch, where the branches skip the contact of a pair that is
+    /// apart: where the branch predictor learns a step's outcomes (which repeat from step to
+    /// step, up to about 1000 particles) the branches are faster, beyond it the lanes (README,
+    /// Performance). With
     /// `sift` the pairs whose centres are beyond the reach are left out first
     /// ([`PairKernel::sifts`]): for a list by centres, whose skin holds a quarter of its pairs
     /// there at alpha = 0.001, not for a list by spines, where that costs more than it saves.
@@ -328,27 +326,20 @@ impl PairKernel for SpherocylinderLanes {
         self.rods.contact(dr, ui, uj, di, dj)
     }
 
-    /// [`Spherocylinder::contact`] of two pairs with every test a lane mask: the bound and the
-    /// closest points are computed for every listed pair, and what the branches would skip is
+    /// [`Spherocylinder::contact`] of two pairs with every test a lane mask: the closest points
+    /// and the contact are computed for every listed pair, and what the branches would skip is
     /// chosen away. The same operations in the same order as the scalar kernel, lane by lane.
     #[inline(always)]
     fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
         let d = F2::splat(0.5) * (p.di + p.dj);
         let half_alpha = F2::splat(self.rods.half_alpha);
         let (hi, hj) = (half_alpha * p.di, half_alpha * p.dj);
-        let reach = hi + hj + d;
         let (dx, dy) = (p.dx, p.dy);
-        let near = (dx * dx + dy * dy).ge(reach * reach).complement();
-        let sin = (p.uix * p.ujy - p.uiy * p.ujx).abs();
-        let off_i = (p.uix * dy - p.uiy * dx).abs() - hj * sin;
-        let off_j = (p.ujx * dy - p.ujy * dx).abs() - hi * sin;
-        let bound = F2::select(off_i.gt(off_j), off_i, off_j);
-        let near = near.and(bound.ge(d * F2::splat(SEPARATION_MARGIN)).complement());
         let (s, t) = spine_closest_points2(dx, dy, p.uix, p.uiy, hi, p.ujx, p.ujy, hj);
         let wx = p.uix * s - dx - p.ujx * t;
         let wy = p.uiy * s - dy - p.ujy * t;
         let r2 = wx * wx + wy * wy;
-        let touching = near.and(r2.ge(d * d).complement());
+        let touching = r2.ge(d * d).complement();
         let r = r2.sqrt();
         let (ax, ay) = (p.uix * s, p.uiy * s);
         let pushes = touching.and(r.le(F2::splat(CROSSING_FRACTION) * d).complement());
@@ -387,24 +378,17 @@ impl PairKernel for Spherocylinder {
     }
 
     #[inline(always)]
+    /// A pair touches when its computed spine distance is below d; there is no cheaper test
+    /// first. A test of the centre distance against the reach and a lower bound of the spine
+    /// distance used to skip the closest points of the pairs they reject, but with the list by
+    /// spines 87% of the listed pairs at alpha = 1 pass both (counted over 20000 steps from the
+    /// random start), and at alpha = 0.001, listed by centres, the quarter of the pairs beyond
+    /// the reach is a coin the branch predictor cannot learn: without the two branches N = 1024
+    /// took 6-11% less time (README, Performance). Every pair of the list is within reach plus
+    /// skin, so the closest points of a pair that is apart stay finite and are only compared.
     fn touch(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Touch> {
         let d = 0.5 * (di + dj);
         let (hi, hj) = (self.half_alpha * di, self.half_alpha * dj);
-        let reach = hi + hj + d;
-        if dr.dot(dr) >= reach * reach {
-            return None;
-        }
-        // A cheap lower bound of the spine distance rejects most listed pairs before the closest
-        // points: spine i lies on its own line, spine j's points are |dr x u_i| -+ h_j |u_i x u_j|
-        // from that line (and the same with i and j swapped). The margin keeps every pair whose
-        // computed distance could be below d, so no contact is ever dropped by rounding.
-        let sin = ui.perp_dot(uj).abs();
-        let off_i = ui.perp_dot(dr).abs() - hj * sin;
-        let off_j = uj.perp_dot(dr).abs() - hi * sin;
-        let bound = if off_i > off_j { off_i } else { off_j };
-        if bound >= d * SEPARATION_MARGIN {
-            return None;
-        }
         let c = spine_closest_points(dr, ui, hi, uj, hj);
         let w = closest_separation(dr, ui, uj, c);
         let r2 = w.dot(w);
@@ -636,37 +620,47 @@ mod tests {
     }
 
     #[test]
-    fn the_cheap_distance_bound_drops_no_touching_pair() {
-        // Pairs within reach on a grid of offsets and angles, many of them just touching or
-        // just apart: the kernel with its bound finds every contact the full spine distance
-        // finds, with the same bits.
+    fn a_pair_touches_exactly_when_its_spines_are_closer_than_d() {
+        // Offsets from coincident centres to 1.5 reach on a grid of directions and angles, many
+        // of them just touching or just apart. The kernel's contacts are the pairs whose
+        // closest points are closer than d, with r the square root of that distance squared;
+        // independently of the closest points, the spine distance is at least the centre
+        // distance minus both half-lengths, so no pair beyond the reach may touch.
         for alpha in [0.001, 0.5, 1.0, 3.0] {
             let k = Spherocylinder::new(alpha);
             let (di, dj) = (1.0, 1.4);
             let (hi, hj, d) = (k.half_alpha * di, k.half_alpha * dj, 0.5 * (di + dj));
-            let (mut touching, mut apart) = (0, 0);
+            let reach = k.reach(di, dj);
+            let (mut touching, mut apart, mut beyond) = (0, 0, 0);
             for a in 0..48 {
                 for b in 0..48 {
                     let ui = DVec2::from_angle(a as f64 * 0.1309);
                     let uj = DVec2::from_angle(b as f64 * 0.0654 + 0.01);
                     for step in 0..400 {
                         let dir = DVec2::from_angle(step as f64 * 0.0157);
-                        let dr = dir * (k.reach(di, dj) * (step % 20) as f64 / 19.0);
+                        let dr = dir * (1.5 * reach * (step % 30) as f64 / 29.0);
                         let c = spine_closest_points(dr, ui, hi, uj, hj);
                         let w = closest_separation(dr, ui, uj, c);
-                        let full = k.contact(dr, ui, uj, di, dj);
-                        if w.dot(w) < d * d && dr.dot(dr) < k.reach(di, dj) * k.reach(di, dj) {
+                        let got = k.contact(dr, ui, uj, di, dj);
+                        if dr.length() > reach * (1.0 + 1e-12) {
+                            beyond += 1;
+                            assert!(got.is_none(), "{alpha}: a pair beyond reach touches");
+                        }
+                        if w.dot(w) < d * d {
                             touching += 1;
-                            let got = full.expect("a touching pair is kept");
+                            let got = got.expect("a touching pair is a contact");
                             assert_eq!(got.r.to_bits(), libm::sqrt(w.dot(w)).to_bits());
                         } else {
                             apart += 1;
-                            assert!(full.is_none());
+                            assert!(got.is_none());
                         }
                     }
                 }
             }
-            assert!(touching > 1000 && apart > 1000, "{touching} {apart}");
+            assert!(
+                touching > 1000 && apart > 1000 && beyond > 1000,
+                "{touching} {apart} {beyond}"
+            );
         }
     }
 
