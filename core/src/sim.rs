@@ -92,6 +92,8 @@ impl Scheme for Heun {
 const BASE_SCRATCH: usize = 7;
 /// The most columns a scheme keeps across stages (Implicit: five vectors of the solve).
 const MAX_SAVED: usize = 15;
+/// The most scratch columns of n words a scheme splits off (two more for a list by spines).
+const MAX_COLUMNS: usize = BASE_SCRATCH + MAX_SAVED + 2;
 
 /// The sizes of the buffers a scene needs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -118,7 +120,7 @@ impl Layout {
         let layout = Layout {
             n,
             arena: crate::state::COLUMNS_2D.len() * n,
-            scratch: cols * n,
+            scratch: cols * column_stride(n),
             lists: (max_cells + 1)
                 + n
                 + (n + 1)
@@ -154,7 +156,7 @@ impl Layout {
             return self;
         }
         Layout {
-            scratch: self.scratch + 2 * self.n,
+            scratch: self.scratch + 2 * column_stride(self.n),
             spine_list: true,
             ..self
         }
@@ -331,6 +333,32 @@ fn split<T>(buf: &mut [T], n: usize) -> (&mut [T], &mut [T]) {
     buf.split_at_mut(n)
 }
 
+/// Words from one scratch column of n words to the next: n and at least one cache line more,
+/// so that no two of the columns (at most [`MAX_COLUMNS`]) start a multiple of 4 KiB apart,
+/// nor within a cache line of that. A load from one column after a store to the same index of
+/// another then does not look like it reads the stored word: processors compare the low 12
+/// address bits first ("4K aliasing"), and with N = 1024 (8 KiB per column) every column of the
+/// step's loops did that (the paper's Heun step at N = 1024: 126.4 ns per particle-step with
+/// the columns packed, 112.7 padded, in pinned bench pairs; the other rows 2-5% faster).
+fn column_stride(n: usize) -> usize {
+    const PAGE: usize = 4096 / 8;
+    const LINE: usize = 64 / 8;
+    let mut stride = n.next_multiple_of(LINE) + LINE;
+    while (1..MAX_COLUMNS).any(|k| {
+        let r = k * stride % PAGE;
+        !(LINE..=PAGE - LINE).contains(&r)
+    }) {
+        stride += LINE;
+    }
+    stride
+}
+
+/// The next scratch column of n words and what follows its padding.
+fn split_column(buf: &mut [f64], n: usize) -> (&mut [f64], &mut [f64]) {
+    let (a, b) = buf.split_at_mut(column_stride(n));
+    (&mut a[..n], b)
+}
+
 impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// Builds a simulation over lent buffers. The arena's diameter column must be filled; the
     /// positions and orientations are used as they are (see [`Sim::place_random`]).
@@ -387,20 +415,27 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             }
             dmax = dmax.max(d);
         }
-        let (mob_t, rest) = split(scratch, n);
-        let (mob_r, rest) = split(rest, n);
-        let (vx, rest) = split(rest, n);
-        let (vy, rest) = split(rest, n);
-        let (w, rest) = split(rest, n);
-        let (x0, rest) = split(rest, n);
-        let (y0, rest) = split(rest, n);
-        let spines = if layout.spine_list { n } else { 0 };
-        let (ux0, rest) = split(rest, spines);
-        let (uy0, mut rest) = split(rest, spines);
+        let (mob_t, rest) = split_column(scratch, n);
+        let (mob_r, rest) = split_column(rest, n);
+        let (vx, rest) = split_column(rest, n);
+        let (vy, rest) = split_column(rest, n);
+        let (w, rest) = split_column(rest, n);
+        let (x0, rest) = split_column(rest, n);
+        let (y0, rest) = split_column(rest, n);
+        let (ux0, rest) = if layout.spine_list {
+            split_column(rest, n)
+        } else {
+            split(rest, 0)
+        };
+        let (uy0, mut rest) = if layout.spine_list {
+            split_column(rest, n)
+        } else {
+            split(rest, 0)
+        };
         let mut saved: [&'a mut [f64]; MAX_SAVED] = Default::default();
         {
             for slot in saved.iter_mut().take(S::SAVED) {
-                let (a, b) = split(rest, n);
+                let (a, b) = split_column(rest, n);
                 *slot = a;
                 rest = b;
             }
@@ -1811,5 +1846,34 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.advance_clock(dt, &bx1);
         self.add_step_drift();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{column_stride, MAX_COLUMNS};
+
+    #[test]
+    fn scratch_columns_never_start_a_multiple_of_4_kib_apart() {
+        // For every N up to 70000 and the powers of two beyond: the stride holds the column
+        // plus at least a cache line, stays a whole number of cache lines (so columns keep the
+        // alignment of the buffer), and no two of the columns start within a cache line of a
+        // multiple of 4 KiB apart.
+        let check = |n: usize| {
+            let s = column_stride(n);
+            assert!(
+                s >= n + 8 && s <= n + 32 && s % 8 == 0,
+                "N = {n}: stride {s}"
+            );
+            for k in 1..MAX_COLUMNS {
+                let r = (k * s * 8) % 4096;
+                assert!(
+                    (64..=4096 - 64).contains(&r),
+                    "N = {n}: columns {k} apart: {r}"
+                );
+            }
+        };
+        (1..70000).for_each(check);
+        (17..24).for_each(|p| check(1 << p));
     }
 }
