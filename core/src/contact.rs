@@ -283,11 +283,10 @@ impl Spherocylinder {
     }
 
     /// The same rods with the pair loop in lanes. The lanes compute every listed pair's contact
-    /// and choose away what does not touch, where the branches skip the contact of a pair that is
-    /// apart: where the branch predictor learns a step's outcomes (which repeat from step to
+    /// and choose away what does not touch, where the branches skip the contact of a pair that
+    /// is apart: where the branch predictor learns a step's outcomes (which repeat from step to
     /// step, up to about 1000 particles) the branches are faster, beyond it the lanes (README,
-    /// Performance). With
-    /// `sift` the pairs whose centres are beyond the reach are left out first
+    /// Performance). With `sift` the pairs whose centres are beyond the reach are left out first
     /// ([`PairKernel::sifts`]): for a list by centres, whose skin holds a quarter of its pairs
     /// there at alpha = 0.001, not for a list by spines, where that costs more than it saves.
     pub fn in_lanes(self, sift: bool) -> SpherocylinderLanes {
@@ -377,15 +376,16 @@ impl PairKernel for Spherocylinder {
         self.touch(dr, ui, uj, di, dj).map(|t| t.contact())
     }
 
-    #[inline(always)]
     /// A pair touches when its computed spine distance is below d; there is no cheaper test
     /// first. A test of the centre distance against the reach and a lower bound of the spine
     /// distance used to skip the closest points of the pairs they reject, but with the list by
     /// spines 87% of the listed pairs at alpha = 1 pass both (counted over 20000 steps from the
     /// random start), and at alpha = 0.001, listed by centres, the quarter of the pairs beyond
-    /// the reach is a coin the branch predictor cannot learn: without the two branches N = 1024
-    /// took 6-11% less time (README, Performance). Every pair of the list is within reach plus
-    /// skin, so the closest points of a pair that is apart stay finite and are only compared.
+    /// the reach is a coin the branch predictor cannot learn: without the two branches the
+    /// N = 1024 rows took 9% (alpha = 1) and 3% (alpha = 0.001) less time (README,
+    /// Performance). The closest points of any pair are finite; for one apart they are only
+    /// compared with d.
+    #[inline(always)]
     fn touch(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Touch> {
         let d = 0.5 * (di + dj);
         let (hi, hj) = (self.half_alpha * di, self.half_alpha * dj);
