@@ -1,7 +1,8 @@
 //! The pair loop, and its deterministic split over workers (DESIGN.md rule 2).
 //!
-//! [`PairLoop::for_rows`] walks the half list's rows in order and shows each overlapping pair
-//! to a closure: the serial force loop adds the contact to both particles at once.
+//! [`PairLoop::for_rows`] and [`PairLoop::add_forces`] walk the half list's rows in order and
+//! show each overlapping pair to a closure: the serial force loop adds the contact to both
+//! particles at once.
 //!
 //! The parallel loop gives each worker a contiguous range a..b of particles; a worker writes the
 //! forces (and velocities) of its own particles only, so workers share nothing they write. Its
@@ -52,23 +53,51 @@ pub struct PairLoop<'c, K: PairKernel> {
 impl<K: PairKernel> PairLoop<'_, K> {
     /// Shows every listed overlapping pair (i, j) of the rows `rows` with `want(j)`, in order,
     /// to `f` with its minimum-image vector from i to j; stops at the first pair closer than the
-    /// overlap limit. With `every_listed`, a kernel that is [`PairKernel::BRANCH_FREE`] or
-    /// [`PairKernel::LANES`] shows `f` every listed pair, those that do not touch with zero
-    /// force (for loops that only add forces).
+    /// overlap limit.
     #[inline(always)]
     pub fn for_rows<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
         &self,
         rows: Range<usize>,
-        every_listed: bool,
+        want: W,
+        f: F,
+    ) -> Result<(), TooClose> {
+        self.one_stage::<false, W, F>(rows, want, f)
+    }
+
+    /// [`PairLoop::for_rows`] for loops that only add forces: `f` gets no separation vector,
+    /// and a kernel that is [`PairKernel::BRANCH_FREE`] or [`PairKernel::LANES`] shows it every
+    /// listed pair, those that do not touch with zero force. The staged and lane loops keep no
+    /// separation vector for `f` in their batches (1.1% fewer instructions in the alpha = 1
+    /// bench scene, cachegrind).
+    #[inline(always)]
+    pub fn add_forces<W: Fn(usize) -> bool, F: FnMut(usize, usize, &Contact)>(
+        &self,
+        rows: Range<usize>,
         want: W,
         mut f: F,
     ) -> Result<(), TooClose> {
-        if K::LANES && every_listed {
+        if K::LANES {
             return self.for_rows_in_lanes(rows, want, f);
         }
-        if K::STAGED && every_listed {
+        if K::STAGED {
             return self.for_rows_staged(rows, want, f);
         }
+        self.one_stage::<true, W, _>(rows, want, |i, j, _, c| f(i, j, c))
+    }
+
+    /// The one-stage loop of [`PairLoop::for_rows`] and [`PairLoop::add_forces`]; with
+    /// `EVERY_LISTED` a branch-free kernel's contact of every listed pair.
+    #[inline(always)]
+    fn one_stage<
+        const EVERY_LISTED: bool,
+        W: Fn(usize) -> bool,
+        F: FnMut(usize, usize, DVec2, &Contact),
+    >(
+        &self,
+        rows: Range<usize>,
+        want: W,
+        mut f: F,
+    ) -> Result<(), TooClose> {
         let c = &self.cols;
         let n = c.x.len();
         // Every column cut to n: one bounds check of j below then covers all of them.
@@ -100,7 +129,7 @@ impl<K: PairKernel> PairLoop<'_, K> {
                 let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
                 let dr = DVec2::new(dx, dy);
                 let (ui, uj) = (DVec2::new(ux[i], uy[i]), DVec2::new(ux[j], uy[j]));
-                let contact = if every_listed && K::BRANCH_FREE {
+                let contact = if EVERY_LISTED && K::BRANCH_FREE {
                     Some(self.kernel.listed(dr, ui, uj, dia[i], dia[j]))
                 } else {
                     self.kernel.contact(dr, ui, uj, dia[i], dia[j])
@@ -124,7 +153,7 @@ impl<K: PairKernel> PairLoop<'_, K> {
         Ok(())
     }
 
-    /// [`PairLoop::for_rows`] for a kernel in [`PairKernel::LANES`]: the listed pairs two at a
+    /// [`PairLoop::add_forces`] for a kernel in [`PairKernel::LANES`]: the listed pairs two at a
     /// time in lanes. With [`PairKernel::sifts`] the entries go through a cheap test first, without
     /// a branch: the pairs whose centres are within the reach are written to a short batch
     /// (every entry is written, the count grows by the test's outcome), and the batch is
@@ -133,7 +162,7 @@ impl<K: PairKernel> PairLoop<'_, K> {
     /// shown to `f` in list order, so the sums come out as in the scalar loop. A function of its
     /// own, so that the scalar loop of the other kernels compiles as it did without it.
     #[inline(always)]
-    fn for_rows_in_lanes<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
+    fn for_rows_in_lanes<W: Fn(usize) -> bool, F: FnMut(usize, usize, &Contact)>(
         &self,
         rows: Range<usize>,
         want: W,
@@ -186,13 +215,13 @@ impl<K: PairKernel> PairLoop<'_, K> {
         self.show_batch(&mut f, &batch[..m])
     }
 
-    /// [`PairLoop::for_rows`] for a kernel that is [`PairKernel::STAGED`]: the geometry of the
+    /// [`PairLoop::add_forces`] for a kernel that is [`PairKernel::STAGED`]: the geometry of the
     /// listed pairs first, the touching ones into a short batch, then their contacts, shown to
     /// `f` in list order (so the sums come out as in the one-stage loop). The square root and
     /// the division of a contact wait for each other; in the batch the next contact's do not
     /// wait for this one's.
     #[inline(always)]
-    fn for_rows_staged<W: Fn(usize) -> bool, F: FnMut(usize, usize, DVec2, &Contact)>(
+    fn for_rows_staged<W: Fn(usize) -> bool, F: FnMut(usize, usize, &Contact)>(
         &self,
         rows: Range<usize>,
         want: W,
@@ -218,7 +247,6 @@ impl<K: PairKernel> PairLoop<'_, K> {
                     batch[m] = Staged {
                         i: i as u32,
                         j: j as u32,
-                        dr,
                         touch,
                     };
                     m += 1;
@@ -242,7 +270,7 @@ impl<K: PairKernel> PairLoop<'_, K> {
     /// inlined into it: 4% fewer instructions in the alpha = 1 bench scene (cachegrind) and
     /// 5-7% less time for the rods at N = 1024 (README, Performance).
     #[inline(never)]
-    fn show_staged<F: FnMut(usize, usize, DVec2, &Contact)>(
+    fn show_staged<F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
         batch: &[Staged],
@@ -253,13 +281,13 @@ impl<K: PairKernel> PairLoop<'_, K> {
             if c.r < self.min_fraction * c.d {
                 return Err((i, j, c.overlap()));
             }
-            f(i, j, s.dr, &c);
+            f(i, j, &c);
         }
         Ok(())
     }
 
     /// Shows `g` the entries (row i, j) of the rows `rows` in list order (the lane loops' walk:
-    /// one flat loop, the row carried along by the row steps, as in [`PairLoop::for_rows`]).
+    /// one flat loop, the row carried along by the row steps, as in [`PairLoop::one_stage`]).
     #[inline(always)]
     fn walk_entries<G: FnMut(usize, usize) -> Result<(), TooClose>>(
         &self,
@@ -294,7 +322,7 @@ impl<K: PairKernel> PairLoop<'_, K> {
     /// Evaluates the pairs of a batch two at a time in lanes and shows them to `f` in order,
     /// stopping at a pair closer than the overlap limit.
     #[inline(always)]
-    fn show_batch<F: FnMut(usize, usize, DVec2, &Contact)>(
+    fn show_batch<F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
         batch: &[Candidate],
@@ -312,7 +340,7 @@ impl<K: PairKernel> PairLoop<'_, K> {
     /// Evaluates the pairs a and b in lanes and shows them to `f` in this order (only a unless
     /// `both`), stopping at a pair closer than the overlap limit.
     #[inline(always)]
-    fn show_two<F: FnMut(usize, usize, DVec2, &Contact)>(
+    fn show_two<F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
         a: &Candidate,
@@ -335,18 +363,18 @@ impl<K: PairKernel> PairLoop<'_, K> {
         if ca.r < self.min_fraction * ca.d {
             return Err((ai, aj, ca.overlap()));
         }
-        f(ai, aj, DVec2::new(a.dx, a.dy), &ca);
+        f(ai, aj, &ca);
         if both {
             if cb.r < self.min_fraction * cb.d {
                 return Err((bi, bj, cb.overlap()));
             }
-            f(bi, bj, DVec2::new(b.dx, b.dy), &cb);
+            f(bi, bj, &cb);
         }
         Ok(())
     }
 }
 
-/// Listed pairs the lane loop gathers before evaluating them ([`PairLoop::for_rows`] in lanes).
+/// Listed pairs the lane loop gathers before evaluating them ([`PairLoop::add_forces`] in lanes).
 const BATCH: usize = 64;
 
 /// The batch's test keeps the pairs within the list's reach times this: the kernel computes its
@@ -356,13 +384,12 @@ const REACH_MARGIN: f64 = 1.0 + 1e-9;
 /// Touching pairs the staged loop gathers before their contacts.
 const STAGED_BATCH: usize = 64;
 
-/// A touching pair in the staged loop's batch: the particles, the minimum-image vector i to j
-/// and the first stage of its contact.
+/// A touching pair in the staged loop's batch: the particles and the first stage of its
+/// contact.
 #[derive(Clone, Copy, Default)]
 struct Staged {
     i: u32,
     j: u32,
-    dr: DVec2,
     touch: Touch,
 }
 
@@ -762,7 +789,7 @@ fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &m
     let mut earlier = Ok(());
     for rows in t.incoming {
         earlier = earlier.and_then(|()| {
-            pl.for_rows(rows.clone(), true, own, |_, j, _, c| {
+            pl.add_forces(rows.clone(), own, |_, j, c| {
                 fx[j - a] -= c.force.x;
                 fy[j - a] -= c.force.y;
                 if K::TORQUES {
@@ -772,11 +799,10 @@ fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &m
         });
     }
     let result = earlier.and_then(|()| {
-        pl.for_rows(
+        pl.add_forces(
             a..b,
-            true,
             |_| true,
-            |i, j, _, c| {
+            |i, j, c| {
                 fx[i - a] += c.force.x;
                 fy[i - a] += c.force.y;
                 if K::TORQUES {
@@ -947,7 +973,7 @@ mod tests {
                     }
                 }
                 let mut got = 0;
-                pl.for_rows(rows.clone(), false, want, |i, j, _, _| {
+                pl.for_rows(rows.clone(), want, |i, j, _, _| {
                     assert_eq!((i, j), expected[got], "rows {rows:?}, entry {got}");
                     got += 1;
                 })

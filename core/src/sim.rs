@@ -9,7 +9,7 @@ use glam::DVec2;
 use rand_core::SeedableRng;
 use rand_pcg::Pcg64;
 
-use crate::contact::PairKernel;
+use crate::contact::{Contact, PairKernel};
 use crate::dynamics::{HostFlow, HostRotation};
 use crate::error::Error;
 use crate::implicit::{self, Both, Recorder, System, Vec3};
@@ -1175,32 +1175,38 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             // Without torques the column is only written (with the host rotation) afterwards.
             tau.fill(0.0);
         }
+        let mut add = |i: usize, j: usize, c: &Contact| {
+            fx[i] += c.force.x;
+            fy[i] += c.force.y;
+            fx[j] -= c.force.x;
+            fy[j] -= c.force.y;
+            if K::TORQUES {
+                tau[i] += c.torque_i;
+                tau[j] += c.torque_j;
+            }
+        };
+        if !O::ACTIVE {
+            return pl
+                .add_forces(0..n, |_| true, add)
+                .map(|()| None)
+                .map_err(too_close);
+        }
         let (ux, uy, dia) = (pl.cols.ux, pl.cols.uy, pl.cols.diameter);
         pl.for_rows(
             0..n,
-            !O::ACTIVE,
             |_| true,
             |i, j, dr, c| {
-                fx[i] += c.force.x;
-                fy[i] += c.force.y;
-                fx[j] -= c.force.x;
-                fy[j] -= c.force.y;
-                if K::TORQUES {
-                    tau[i] += c.torque_i;
-                    tau[j] += c.torque_j;
-                }
-                if O::ACTIVE {
-                    let pair = Pair {
-                        i,
-                        j,
-                        dr,
-                        ui: DVec2::new(ux[i], uy[i]),
-                        uj: DVec2::new(ux[j], uy[j]),
-                        di: dia[i],
-                        dj: dia[j],
-                    };
-                    obs.contact(&pair, c);
-                }
+                add(i, j, c);
+                let pair = Pair {
+                    i,
+                    j,
+                    dr,
+                    ui: DVec2::new(ux[i], uy[i]),
+                    uj: DVec2::new(ux[j], uy[j]),
+                    di: dia[i],
+                    dj: dia[j],
+                };
+                obs.contact(&pair, c);
             },
         )
         .map(|()| None)
