@@ -1176,6 +1176,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             tau.fill(0.0);
         }
         let mut add = |i: usize, j: usize, c: &Contact| {
+            // One check for the six accesses: the compiler does not know that the three
+            // columns have the same length, and in the staged loop's batch function it reloads
+            // them (about 10 instructions fewer per touching rod pair, cachegrind).
+            let n = fx.len();
+            assert!(i < n && j < n && fy.len() == n && tau.len() == n);
             fx[i] += c.force.x;
             fy[i] += c.force.y;
             fx[j] -= c.force.x;
