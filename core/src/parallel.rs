@@ -267,8 +267,8 @@ impl<K: PairKernel> PairLoop<'_, K> {
     /// Never inlined: the staged loop calls it at two places (a full batch, the rest), and
     /// inlined there twice the compiler kept `f` (the force sums) as a call of its own per
     /// contact, with the contact passed through memory. As one function per batch `f` is
-    /// inlined into it: 4% fewer instructions in the alpha = 1 bench scene (cachegrind) and
-    /// 5-7% less time for the rods at N = 1024 (README, Performance).
+    /// inlined into it: 4% fewer instructions in the alpha = 1 bench scene (cachegrind; the
+    /// timings in README, Performance).
     #[inline(never)]
     fn show_staged<F: FnMut(usize, usize, &Contact)>(
         &self,
