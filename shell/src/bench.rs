@@ -1,12 +1,13 @@
 //! `shearsim bench`: the standard workloads, timed in this process: ns per particle-step,
-//! particle-steps per second, memory per particle and the speed-up on several threads, the medians of several timed stretches
-//! after a warm-up from the random start. Speed is measured here and in the criterion benches,
-//! never asserted in a test.
+//! particle-steps per second, memory per particle and the speed-up on several threads, the
+//! medians of several rounds after a warm-up from the random start (a round times every workload
+//! once, [`measure_all`]). Speed is measured here and in the criterion benches, never asserted in
+//! a test.
 
 use std::fmt::Write as _;
 use std::time::Instant;
 
-use crate::engine::{explain, with_engine, Buffers, Start};
+use crate::engine::{explain, with_engine, Buffers, Engine, Start};
 use crate::scene::Scene;
 use crate::threads::Threads;
 
@@ -29,6 +30,8 @@ pub struct BenchRow {
     pub particle_steps_per_second: f64,
     /// The fastest and slowest of the timed stretches (ns per particle-step).
     pub spread: (f64, f64),
+    /// ns per particle-step of each round, in order.
+    pub rounds: Vec<f64>,
     pub bytes_per_particle: f64,
     /// Neighbour list builds per 1000 timed steps.
     pub builds_per_kstep: f64,
@@ -85,70 +88,146 @@ pub fn standard(
     Ok(w)
 }
 
-/// Times `repeats` stretches of at least `seconds` each after `warmup` steps.
-pub fn measure(
-    w: &Workload,
+/// One workload's timing in the rounds of [`measure_all`].
+struct Timed {
+    /// Steps per timed stretch.
+    steps: u64,
+    /// ns per particle-step of each round.
+    times: Vec<f64>,
+    /// List builds per 1000 timed steps.
+    builds_per_kstep: f64,
+}
+
+/// Times every workload of `ws`: each one's warm-up of `warmup` steps, then `repeats` rounds, a
+/// round timing one stretch of at least `seconds` of every workload in turn. On a shared machine
+/// whose speed swings over minutes, a slow stretch then falls on every row of that round rather
+/// than on all the repeats of one row, and the table's ratios (against the first row, and the
+/// thread speed-ups) are medians of the ratios within each round. `progress` hears each
+/// workload's warm-up and each round as they end.
+pub fn measure_all(
+    ws: &[Workload],
     warmup: u64,
     seconds: f64,
     repeats: usize,
-) -> Result<BenchRow, String> {
-    let s = &w.scene;
-    let n = s.particles.n;
-    let mut bufs = Buffers::for_scene(s).map_err(|e| explain(&e, s))?;
-    bufs.set_threads(w.threads);
-    let bytes = bufs.layout.bytes_per_particle();
-    let (mut times, steps, builds) = with_engine(s, &mut bufs, Start::Fresh, |e| {
-        let err = |x| explain(&x, s);
-        e.steps(warmup).map_err(err)?;
-        // Steps per stretch: from a short probe, enough for `seconds`.
-        let t = Instant::now();
-        let probe = 200;
-        e.steps(probe).map_err(err)?;
-        let per_step = t.elapsed().as_secs_f64() / probe as f64;
-        let steps = ((seconds / per_step).ceil() as u64).max(100);
-        let mut times = Vec::new();
-        let builds = e.list_builds();
-        for _ in 0..repeats.max(1) {
+    progress: &mut dyn FnMut(&str),
+) -> Result<Vec<BenchRow>, String> {
+    let mut bufs = Vec::with_capacity(ws.len());
+    for w in ws {
+        let mut b = Buffers::for_scene(&w.scene).map_err(|e| explain(&e, &w.scene))?;
+        b.set_threads(w.threads);
+        bufs.push(b);
+    }
+    let bytes: Vec<f64> = bufs.iter().map(|b| b.layout.bytes_per_particle()).collect();
+    let mut timed: Vec<Timed> = Vec::with_capacity(ws.len());
+    nest(ws, &mut bufs, Vec::new(), &mut |engines| {
+        let mut first_build = Vec::with_capacity(ws.len());
+        for (w, e) in ws.iter().zip(engines.iter_mut()) {
+            let err = |x| explain(&x, &w.scene);
+            e.steps(warmup).map_err(err)?;
+            // Steps per stretch: from a short probe, enough for `seconds`.
             let t = Instant::now();
-            e.steps(steps).map_err(err)?;
-            times.push(t.elapsed().as_secs_f64() * 1e9 / (steps as f64 * n as f64));
+            let probe = 200;
+            e.steps(probe).map_err(err)?;
+            let per_step = t.elapsed().as_secs_f64() / probe as f64;
+            timed.push(Timed {
+                steps: ((seconds / per_step).ceil() as u64).max(100),
+                times: Vec::with_capacity(repeats),
+                builds_per_kstep: 0.0,
+            });
+            first_build.push(e.list_builds());
+            progress(&format!("{}, {} thread(s): warmed up", w.name, w.threads.0));
         }
-        let builds =
-            (e.list_builds() - builds) as f64 * 1000.0 / (steps * times.len() as u64) as f64;
-        Ok::<_, String>((times, steps, builds))
+        for round in 1..=repeats.max(1) {
+            for ((w, e), r) in ws.iter().zip(engines.iter_mut()).zip(&mut timed) {
+                let t = Instant::now();
+                e.steps(r.steps).map_err(|x| explain(&x, &w.scene))?;
+                let ns = t.elapsed().as_secs_f64() * 1e9;
+                r.times
+                    .push(ns / (r.steps as f64 * w.scene.particles.n as f64));
+            }
+            progress(&format!("round {round} of {repeats} timed"));
+        }
+        for ((e, r), b0) in engines.iter().zip(&mut timed).zip(first_build) {
+            let timed_steps = r.steps * r.times.len() as u64;
+            r.builds_per_kstep = (e.list_builds() - b0) as f64 * 1000.0 / timed_steps as f64;
+        }
+        Ok(())
+    })?;
+    Ok(ws
+        .iter()
+        .zip(timed)
+        .zip(bytes)
+        .map(|((w, t), bytes)| {
+            let ns = median(t.times.clone());
+            let (lo, hi) = t
+                .times
+                .iter()
+                .fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| {
+                    (lo.min(x), hi.max(x))
+                });
+            BenchRow {
+                name: w.name.clone(),
+                n: w.scene.particles.n,
+                threads: w.threads.0,
+                steps: t.steps,
+                ns_per_particle_step: ns,
+                particle_steps_per_second: 1e9 / ns,
+                spread: (lo, hi),
+                rounds: t.times,
+                bytes_per_particle: bytes,
+                builds_per_kstep: t.builds_per_kstep,
+            }
+        })
+        .collect())
+}
+
+/// The median (the upper one of an even count); `v` not empty.
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The median over the rounds of `a`'s time over `b`'s in the same round.
+fn ratio(a: &BenchRow, b: &BenchRow) -> f64 {
+    median(a.rounds.iter().zip(&b.rounds).map(|(x, y)| x / y).collect())
+}
+
+/// What [`nest`] runs over all the engines at once.
+type OverAll<'f> = dyn FnMut(&mut [&mut dyn Engine]) -> Result<(), String> + 'f;
+
+/// Runs `f` over the engines of all `ws` at once (each one's [`with_engine`] inside the last's).
+fn nest(
+    ws: &[Workload],
+    bufs: &mut [Buffers],
+    mut engines: Vec<&mut dyn Engine>,
+    f: &mut OverAll<'_>,
+) -> Result<(), String> {
+    let (Some((w, ws)), Some((b, bufs))) = (ws.split_first(), bufs.split_first_mut()) else {
+        return f(&mut engines);
+    };
+    with_engine(&w.scene, b, Start::Fresh, |e| {
+        let mut engines: Vec<&mut dyn Engine> = engines.drain(..).map(|x| x as _).collect();
+        engines.push(e);
+        nest(ws, bufs, engines, f)
     })
-    .map_err(|e| explain(&e, s))??;
-    times.sort_by(f64::total_cmp);
-    let ns = times[times.len() / 2];
-    Ok(BenchRow {
-        name: w.name.clone(),
-        n,
-        threads: w.threads.0,
-        steps,
-        ns_per_particle_step: ns,
-        particle_steps_per_second: 1e9 / ns,
-        spread: (times[0], times[times.len() - 1]),
-        bytes_per_particle: bytes,
-        builds_per_kstep: builds,
-    })
+    .map_err(|e| explain(&e, &w.scene))?
 }
 
 /// The Markdown table of the rows: each row's cost relative to the first (disks, Euler, one
-/// thread) and, for rows on several threads, the speed-up over the same workload on one.
+/// thread) and, for rows on several threads, the speed-up over the same workload on one, both
+/// the medians of the ratios within each round.
 pub fn table(rows: &[BenchRow], repeats: usize) -> String {
     let mut s = format!(
-        "| workload | N | threads | ns per particle-step (median of {repeats}) | range | particle-steps/s | vs disks N = 1024 | thread speed-up | bytes per particle | list builds per 1000 steps |\n|---|---|---|---|---|---|---|---|---|---|\n"
+        "| workload | N | threads | ns per particle-step (median of {repeats} rounds) | range | particle-steps/s | vs first row (median of the rounds' ratios) | thread speed-up (same) | bytes per particle | list builds per 1000 steps |\n|---|---|---|---|---|---|---|---|---|---|\n"
     );
-    let base = rows.first().map(|r| r.ns_per_particle_step);
+    let base = rows.first();
     for r in rows {
-        let relative = base.map_or("".into(), |b| format!("{:.2}x", r.ns_per_particle_step / b));
+        let relative = base.map_or("".into(), |b| format!("{:.2}x", ratio(r, b)));
         let speedup = rows
             .iter()
             .find(|o| o.name == r.name && o.n == r.n && o.threads == 1)
             .filter(|_| r.threads > 1)
-            .map_or("".into(), |o| {
-                format!("{:.2}", o.ns_per_particle_step / r.ns_per_particle_step)
-            });
+            .map_or("".into(), |o| format!("{:.2}", ratio(o, r)));
         let _ = writeln!(
             s,
             "| {} | {} | {} | {:.1} | {:.1} - {:.1} | {:.3e} | {} | {} | {:.0} | {:.2} |",
@@ -166,4 +245,73 @@ pub fn table(rows: &[BenchRow], repeats: usize) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(name: &str, threads: usize, rounds: &[f64]) -> BenchRow {
+        BenchRow {
+            name: name.into(),
+            n: 256,
+            threads,
+            steps: 100,
+            ns_per_particle_step: median(rounds.to_vec()),
+            particle_steps_per_second: 1e9 / median(rounds.to_vec()),
+            spread: (0.0, 0.0),
+            rounds: rounds.to_vec(),
+            bytes_per_particle: 140.0,
+            builds_per_kstep: 0.0,
+        }
+    }
+
+    /// The ratios come from within the rounds: a slow stretch of the machine that fell on the
+    /// base row in rounds 2 and 3 and on the rods only in round 3 leaves the rods at 2x the
+    /// base in two rounds of three, while the ratio of the medians would be 20 / 30.
+    #[test]
+    fn ratios_are_taken_within_rounds() {
+        let base = row("disks", 1, &[10.0, 30.0, 30.0]);
+        let rods = row("rods", 1, &[20.0, 20.0, 60.0]);
+        let two = row("rods", 2, &[12.5, 12.5, 40.0]);
+        assert_eq!(ratio(&rods, &base), 2.0);
+        assert_eq!(
+            rods.ns_per_particle_step / base.ns_per_particle_step,
+            20.0 / 30.0
+        );
+        assert_eq!(ratio(&rods, &two), 1.6);
+        let table = table(&[base, rods, two], 3);
+        let cells: Vec<Vec<&str>> = table
+            .lines()
+            .skip(2)
+            .map(|l| l.split('|').map(str::trim).collect())
+            .collect();
+        assert_eq!(cells[0][7], "1.00x");
+        assert_eq!(cells[1][7], "2.00x");
+        assert_eq!(cells[2][8], "1.60");
+    }
+
+    /// Every workload is timed once per round, each after its own warm-up.
+    #[test]
+    fn every_workload_gets_one_stretch_per_round() {
+        let ws: Vec<Workload> = [(0.0, 1), (1.0, 1), (0.0, 2)]
+            .iter()
+            .map(|&(alpha, t)| Workload {
+                name: format!("alpha {alpha}"),
+                scene: scene(64, alpha, "euler", 1e-4).unwrap(),
+                threads: Threads::new(t).unwrap(),
+            })
+            .collect();
+        let mut heard = Vec::new();
+        let rows = measure_all(&ws, 5, 1e-6, 2, &mut |m| heard.push(m.to_string())).unwrap();
+        assert_eq!(rows.len(), 3);
+        for (r, w) in rows.iter().zip(&ws) {
+            assert_eq!(r.rounds.len(), 2);
+            assert_eq!((r.n, r.threads), (64, w.threads.0));
+            assert_eq!(r.steps, 100, "the shortest stretch");
+            assert!(r.rounds.iter().all(|&t| t > 0.0 && t.is_finite()));
+        }
+        assert_eq!(heard.len(), 5, "{heard:?}");
+        assert_eq!(heard[4], "round 2 of 2 timed");
+    }
 }

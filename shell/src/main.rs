@@ -116,7 +116,7 @@ struct BenchArgs {
     /// Seconds per timed stretch.
     #[arg(long, default_value_t = 1.0)]
     seconds: f64,
-    /// Timed stretches per workload (the table shows the median).
+    /// Rounds, each timing one stretch of every workload in turn (the table shows the median).
     #[arg(long, default_value_t = 3)]
     repeats: usize,
     /// Steps from the random start before timing.
@@ -454,7 +454,7 @@ fn parse_integrators(names: &[String]) -> Result<Vec<shearsim::scene::Integrator
 }
 
 fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
-    use shearsim::bench::{measure, standard, table};
+    use shearsim::bench::{measure_all, standard, table};
     if !(a.seconds > 0.0 && a.seconds.is_finite()) || a.repeats == 0 {
         return Err("--seconds must be > 0 and --repeats >= 1".into());
     }
@@ -465,15 +465,9 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
         env!("SHEARSIM_TARGET"),
         !cfg!(debug_assertions)
     );
-    let mut rows = Vec::new();
-    for w in workloads {
-        let r = measure(&w, a.warmup, a.seconds, a.repeats)?;
-        eprintln!(
-            "{}, {} thread(s): {:.1} ns per particle-step",
-            r.name, r.threads, r.ns_per_particle_step
-        );
-        rows.push(r);
-    }
+    let rows = measure_all(&workloads, a.warmup, a.seconds, a.repeats, &mut |m| {
+        eprintln!("{m}")
+    })?;
     print!("{}", table(&rows, a.repeats));
     Ok(ExitCode::SUCCESS)
 }
