@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The peer comparison of issue 7: the disk workload (N bidisperse disks, phi = 0.84, forward
 # Euler, dt = 0.02, gdot = 1e-4) in LAMMPS and in shearsim, alternating, PAIRS times, printing
-# particle-steps per second of each run, the medians and their ratio.
+# particle-steps per second of each run, the medians and their ratio, and the median of the
+# pairs' ratios (the machine's speed drifts over minutes; a pair runs within one stretch of it).
 #
 #   bash benches/peer/run.sh [N] [STEPS] [PAIRS]      (defaults 1024 100000 3)
 #
@@ -52,11 +53,13 @@ shearsim_rate() {
 }
 median() { sort -g | awk '{a[NR]=$1} END {print (NR%2) ? a[(NR+1)/2] : (a[NR/2]+a[NR/2+1])/2}'; }
 printf '%-6s %-10s %-18s %-18s %s\n' pair N "LAMMPS p-steps/s" "shearsim p-steps/s" ratio
-: > "$WORK/l"; : > "$WORK/s"
+: > "$WORK/l"; : > "$WORK/s"; : > "$WORK/r"
 for k in $(seq 1 "$PAIRS"); do
   l=$(lammps_rate); s=$(shearsim_rate)
-  echo "$l" >> "$WORK/l"; echo "$s" >> "$WORK/s"
-  printf '%-6s %-10s %-18s %-18s %.2f\n' "$k" "$N" "$l" "$s" "$(awk -v a="$s" -v b="$l" 'BEGIN {print a / b}')"
+  r=$(awk -v a="$s" -v b="$l" 'BEGIN {print a / b}')
+  echo "$l" >> "$WORK/l"; echo "$s" >> "$WORK/s"; echo "$r" >> "$WORK/r"
+  printf '%-6s %-10s %-18s %-18s %.2f\n' "$k" "$N" "$l" "$s" "$r"
 done
 ml=$(median < "$WORK/l"); ms=$(median < "$WORK/s")
 printf '%-6s %-10s %-18s %-18s %.2f\n' median "$N" "$ml" "$ms" "$(awk -v a="$ms" -v b="$ml" 'BEGIN {print a / b}')"
+printf '%-6s %-10s %-18s %-18s %.2f\n' "pairs'" "$N" "" "median ratio:" "$(median < "$WORK/r")"
