@@ -348,16 +348,20 @@ impl<K: PairKernel> PairLoop<'_, K> {
         both: bool,
     ) -> Result<(), TooClose> {
         let c = &self.cols;
+        let n = c.x.len();
+        let (ux, uy, dia) = (&c.ux[..n], &c.uy[..n], &c.diameter[..n]);
         let (ai, aj, bi, bj) = (a.i as usize, a.j as usize, b.i as usize, b.j as usize);
+        // One check of the four indices for the twelve loads.
+        assert!(ai < n && aj < n && bi < n && bj < n);
         let lanes = PairLanes {
             dx: F2::new(a.dx, b.dx),
             dy: F2::new(a.dy, b.dy),
-            uix: F2::new(c.ux[ai], c.ux[bi]),
-            uiy: F2::new(c.uy[ai], c.uy[bi]),
-            ujx: F2::new(c.ux[aj], c.ux[bj]),
-            ujy: F2::new(c.uy[aj], c.uy[bj]),
-            di: F2::new(c.diameter[ai], c.diameter[bi]),
-            dj: F2::new(c.diameter[aj], c.diameter[bj]),
+            uix: F2::new(ux[ai], ux[bi]),
+            uiy: F2::new(uy[ai], uy[bi]),
+            ujx: F2::new(ux[aj], ux[bj]),
+            ujy: F2::new(uy[aj], uy[bj]),
+            di: F2::new(dia[ai], dia[bi]),
+            dj: F2::new(dia[aj], dia[bj]),
         };
         let [ca, cb] = self.kernel.listed2(&lanes);
         if ca.r < self.min_fraction * ca.d {
