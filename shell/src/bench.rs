@@ -94,8 +94,8 @@ struct Timed {
     steps: u64,
     /// ns per particle-step of each round.
     times: Vec<f64>,
-    /// List builds per 1000 timed steps.
-    builds_per_kstep: f64,
+    /// The engine's list builds before the first round, then the builds during the rounds.
+    builds: u64,
 }
 
 /// Times every workload of `ws`: each one's warm-up of `warmup` steps, then `repeats` rounds, a
@@ -120,7 +120,6 @@ pub fn measure_all(
     let bytes: Vec<f64> = bufs.iter().map(|b| b.layout.bytes_per_particle()).collect();
     let mut timed: Vec<Timed> = Vec::with_capacity(ws.len());
     nest(ws, &mut bufs, Vec::new(), &mut |engines| {
-        let mut first_build = Vec::with_capacity(ws.len());
         for (w, e) in ws.iter().zip(engines.iter_mut()) {
             let err = |x| explain(&x, &w.scene);
             e.steps(warmup).map_err(err)?;
@@ -132,9 +131,8 @@ pub fn measure_all(
             timed.push(Timed {
                 steps: ((seconds / per_step).ceil() as u64).max(100),
                 times: Vec::with_capacity(repeats),
-                builds_per_kstep: 0.0,
+                builds: e.list_builds(),
             });
-            first_build.push(e.list_builds());
             progress(&format!("{}, {} thread(s): warmed up", w.name, w.threads.0));
         }
         for round in 1..=repeats.max(1) {
@@ -147,9 +145,8 @@ pub fn measure_all(
             }
             progress(&format!("round {round} of {repeats} timed"));
         }
-        for ((e, r), b0) in engines.iter().zip(&mut timed).zip(first_build) {
-            let timed_steps = r.steps * r.times.len() as u64;
-            r.builds_per_kstep = (e.list_builds() - b0) as f64 * 1000.0 / timed_steps as f64;
+        for (e, r) in engines.iter().zip(&mut timed) {
+            r.builds = e.list_builds() - r.builds;
         }
         Ok(())
     })?;
@@ -158,13 +155,10 @@ pub fn measure_all(
         .zip(timed)
         .zip(bytes)
         .map(|((w, t), bytes)| {
-            let ns = median(t.times.clone());
-            let (lo, hi) = t
-                .times
-                .iter()
-                .fold((f64::INFINITY, 0.0f64), |(lo, hi), &x| {
-                    (lo.min(x), hi.max(x))
-                });
+            let mut sorted = t.times.clone();
+            sorted.sort_by(f64::total_cmp);
+            let ns = sorted[sorted.len() / 2];
+            let timed_steps = t.steps * t.times.len() as u64;
             BenchRow {
                 name: w.name.clone(),
                 n: w.scene.particles.n,
@@ -172,10 +166,10 @@ pub fn measure_all(
                 steps: t.steps,
                 ns_per_particle_step: ns,
                 particle_steps_per_second: 1e9 / ns,
-                spread: (lo, hi),
+                spread: (sorted[0], sorted[sorted.len() - 1]),
                 rounds: t.times,
                 bytes_per_particle: bytes,
-                builds_per_kstep: t.builds_per_kstep,
+                builds_per_kstep: t.builds as f64 * 1000.0 / timed_steps as f64,
             }
         })
         .collect())
