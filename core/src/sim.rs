@@ -1153,7 +1153,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             advance: self.list.advance(),
             min_fraction: self.min_distance_fraction,
         };
-        let (fx, fy, tau) = (&mut self.vx[..n], &mut self.vy[..n], &mut self.w[..n]);
+        // Cut to the pair loop's own n (the length of its x column, which it checks each
+        // entry's indices against): the compiler then knows the force columns are as long and
+        // drops the add's checks (4 instructions per disk pair, cachegrind).
+        let m = pl.cols.x.len();
+        let (fx, fy, tau) = (&mut self.vx[..m], &mut self.vy[..m], &mut self.w[..m]);
         let (step, limit) = (self.header.step, self.overlap_limit);
         let too_close = |(i, j, overlap)| Error::Overlap {
             step,
