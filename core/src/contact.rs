@@ -174,9 +174,11 @@ pub trait PairKernel: Copy + Sync {
     /// Whether the lane loop first leaves out the listed pairs whose centres are beyond
     /// [`PairKernel::reach`] (where [`PairKernel::listed2`] gives zero force), without a branch,
     /// and evaluates only the others in lanes: worth it where the list holds many such pairs.
+    /// If it does, the reach per unit diameter sum: a kernel that sifts has a reach of
+    /// (di + dj) times this, up to the roundings of its own formula.
     #[inline(always)]
-    fn sifts(&self) -> bool {
-        false
+    fn sifts(&self) -> Option<f64> {
+        None
     }
     /// Whether the loops that only need forces evaluate the listed pairs in two stages: the
     /// geometry of each pair ([`PairKernel::touch`], with its branches) into a short batch of the
@@ -287,7 +289,7 @@ impl Spherocylinder {
     /// is apart: where the branch predictor learns a step's outcomes (which repeat from step to
     /// step, up to about 1000 particles) the branches are faster, beyond it the lanes (README,
     /// Performance). With `sift` the pairs whose centres are beyond the reach are left out first
-    /// ([`PairKernel::sifts`]): for a list by centres, whose skin holds a quarter of its pairs
+    /// ([`PairKernel::sifts`]; the reach is (alpha/2 + 1/2)(di + dj)): for a list by centres, whose skin holds a quarter of its pairs
     /// there at alpha = 0.001, not for a list by spines, where that costs more than it saves.
     pub fn in_lanes(self, sift: bool) -> SpherocylinderLanes {
         SpherocylinderLanes { rods: self, sift }
@@ -311,8 +313,8 @@ impl PairKernel for SpherocylinderLanes {
     const LANES: bool = true;
 
     #[inline(always)]
-    fn sifts(&self) -> bool {
-        self.sift
+    fn sifts(&self) -> Option<f64> {
+        self.sift.then_some(self.rods.half_alpha + 0.5)
     }
 
     #[inline(always)]

@@ -39,3 +39,18 @@ pub use error::Error;
 pub const K_E: f64 = 1.0;
 /// Drag coefficient k_d (MODEL.md section 1): with k_e and D_s it sets the time unit t0 = 1.
 pub const K_D: f64 = 1.0;
+
+/// Helpers of the unit tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    /// A generator of uniform numbers in [0, 1) (a 64-bit linear congruential generator).
+    pub fn uniform(seed: u64) -> impl FnMut() -> f64 {
+        let mut state = seed;
+        move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+}

@@ -777,6 +777,7 @@ fn insertion_sort(v: &mut [u32]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::uniform;
 
     #[test]
     fn stencil_is_distinct_for_small_grids() {
@@ -800,13 +801,7 @@ mod tests {
         let l = libm::sqrt(n as f64 * 0.25 * core::f64::consts::PI * 1.48 / 0.8);
         let mut arena = [0.0; 6 * N];
         let cols = ColumnsMut::split(&mut arena, n).unwrap();
-        let mut state = 7u64;
-        let mut next = || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = uniform(7);
         for i in 0..n {
             // In index order along y, as the spatial sort leaves them.
             cols.y[i] = (i as f64 + next()) / n as f64 * l - 0.5 * l;
@@ -868,17 +863,6 @@ mod tests {
 
     const M: usize = 600;
     const ALPHA: f64 = 1.0;
-
-    /// A generator of uniform numbers in [0, 1).
-    fn uniform(seed: u64) -> impl FnMut() -> f64 {
-        let mut state = seed;
-        move || {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
 
     /// M rods of alpha 1, diameters 1 and 1.4, at a packing fraction of about 0.7 with random
     /// centres and orientations; returns the box side.

@@ -180,7 +180,7 @@ impl<K: PairKernel> PairLoop<'_, K> {
                 dy,
             }
         };
-        if !self.kernel.sifts() {
+        let Some(per_sum) = self.kernel.sifts() else {
             let mut held: Option<Candidate> = None;
             self.walk_entries(rows, |i, j| {
                 if want(j) {
@@ -196,12 +196,15 @@ impl<K: PairKernel> PairLoop<'_, K> {
                 Some(last) => self.show_two(&mut f, &last, &last, false),
                 None => Ok(()),
             };
-        }
+        };
+        // One multiplication per entry: the kernel's reach is (di + dj) times per_sum up to
+        // its roundings, which the margin covers.
+        let per_sum = per_sum * REACH_MARGIN;
         let mut batch = [Candidate::default(); BATCH];
         let mut m = 0;
         self.walk_entries(rows, |i, j| {
             let b = candidate(i, j);
-            let reach = self.kernel.reach(dia[i], dia[j]) * REACH_MARGIN;
+            let reach = per_sum * (dia[i] + dia[j]);
             // `>=` and not `<`: a NaN separation is not far and stays in (the kernel reports it).
             let far = b.dx * b.dx + b.dy * b.dy >= reach * reach;
             batch[m] = b;
@@ -991,6 +994,33 @@ mod tests {
             "{}",
             nbrs.len()
         );
+    }
+
+    /// The lane loop's sift compares with (di + dj) times the kernel's reach per diameter sum
+    /// and the margin: that must cover the kernel's own reach (else it would drop touching
+    /// pairs), and by no more than the margin and a few roundings.
+    #[test]
+    fn the_sift_covers_the_kernel_reach_by_the_margin() {
+        use crate::contact::Spherocylinder;
+        let mut uniform = crate::testing::uniform(0x9e37_79b9_7f4a_7c15);
+        for alpha in [0.0, 0.001, 0.25, 1.0, 3.0, 10.0] {
+            let k = Spherocylinder::new(alpha).in_lanes(true);
+            let per_sum = k.sifts().expect("a kernel in lanes with sift sifts") * REACH_MARGIN;
+            for m in 0..20000 {
+                let (di, dj) = match m {
+                    0 => (1.0, 1.0),
+                    1 => (1.0, 1.4),
+                    2 => (1.4, 1.4),
+                    _ => (0.1 + 10.0 * uniform(), 0.1 + 10.0 * uniform()),
+                };
+                let (reach, sift) = (k.reach(di, dj), per_sum * (di + dj));
+                assert!(
+                    sift >= reach && sift <= reach * (REACH_MARGIN + 1e-15),
+                    "alpha {alpha}, d {di} {dj}: sift {sift}, reach {reach}"
+                );
+            }
+        }
+        assert!(Spherocylinder::new(0.001).in_lanes(false).sifts().is_none());
     }
 
     #[test]
