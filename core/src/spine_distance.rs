@@ -37,6 +37,25 @@ fn clamp(v: f64, h: f64) -> f64 {
     }
 }
 
+/// `clamp(num / den, h)` for `den` > 0 and `h` >= 0, with the same bits, without the division
+/// where `num` is beyond the rounded product h den. A float above that product is above the
+/// exact h den (the product is rounded to the nearest float, and the next float up is beyond
+/// it), so the exact quotient is above h, its rounding is at least h (rounding is monotonic and
+/// h is a float), and the clamp returns h: what this returns. The same below -h den. Short
+/// spines clamp nearly always (at alpha = 0.001 the free closest point is of the order of D,
+/// h = D/2000), and the division sat on the path of every pair's closest points.
+#[inline(always)]
+fn clamp_quotient(num: f64, den: f64, h: f64) -> f64 {
+    let bound = h * den;
+    if num > bound {
+        h
+    } else if num < -bound {
+        -h
+    } else {
+        clamp(num / den, h)
+    }
+}
+
 /// Closest points between spine i (centre 0, direction `ui`, half-length `hi`) and spine j
 /// (centre `dr`, direction `uj`, half-length `hj`).
 #[inline(always)]
@@ -48,7 +67,7 @@ pub fn spine_closest_points(dr: DVec2, ui: DVec2, hi: f64, uj: DVec2, hj: f64) -
     let den = 1.0 - b * b;
     let mut s;
     if den > PARALLEL_EPS {
-        s = clamp((p - b * q) / den, hi);
+        s = clamp_quotient(p - b * q, den, hi);
     } else {
         // Parallel: j's spine projects onto i's line as the interval p +- hj.
         let lo = if p - hj > -hi { p - hj } else { -hi };
@@ -153,6 +172,57 @@ mod tests {
 
     fn unit(th: f64) -> DVec2 {
         DVec2::new(libm::cos(th), libm::sin(th))
+    }
+
+    /// The shortcut of [`clamp_quotient`] gives the bits of the clamped division for every
+    /// input: near the bound (num within a few ulps of h den, where the shortcut and the
+    /// division part), for h = 0 and subnormal h, tiny and unit den, and random numbers.
+    #[test]
+    fn the_clamped_quotient_has_the_bits_of_the_division() {
+        let up = |x: f64, k: i64| f64::from_bits((x.to_bits() as i64 + k) as u64);
+        let mut uniform = crate::testing::uniform(11);
+        let mut checked = 0;
+        let hs = [0.0, 5e-324, 1e-310, 0.0005, 0.0007, 0.5, 0.7, 1.5, 3.0];
+        let dens = [PARALLEL_EPS * 1.5, 1e-9, 0.01, 0.3, 0.999, 1.0];
+        for &h in &hs {
+            for &den in &dens {
+                let edge = h * den;
+                let mut nums = [0.0; 64];
+                for (k, v) in nums.iter_mut().enumerate().take(24) {
+                    let x = if edge > 0.0 {
+                        up(edge, k as i64 - 12)
+                    } else {
+                        up(0.0, k as i64)
+                    };
+                    *v = if k % 2 == 0 { x } else { -x };
+                }
+                for v in nums.iter_mut().skip(24) {
+                    *v = (uniform() - 0.5) * 4.0 * (h + 1e-300) * den;
+                }
+                for &num in &nums {
+                    let (got, want) = (clamp_quotient(num, den, h), clamp(num / den, h));
+                    assert_eq!(
+                        got.to_bits(),
+                        want.to_bits(),
+                        "num {num:e}, den {den:e}, h {h:e}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        for _ in 0..100_000 {
+            let (h, den) = (uniform() * 2.0, PARALLEL_EPS + uniform());
+            let num = (uniform() - 0.5) * 6.0;
+            let (got, want) = (clamp_quotient(num, den, h), clamp(num / den, h));
+            assert_eq!(
+                got.to_bits(),
+                want.to_bits(),
+                "num {num:e}, den {den:e}, h {h:e}"
+            );
+        }
+        let nan = clamp_quotient(f64::NAN, 0.5, 0.5);
+        assert!(nan.is_nan() && clamp(f64::NAN / 0.5, 0.5).is_nan());
+        assert_eq!(checked, hs.len() * dens.len() * 64);
     }
 
     #[test]
