@@ -67,8 +67,33 @@ pub fn rotate_columns<P: Fn(usize) -> f64>(
     phi: P,
     shared: Option<(f64, f64)>,
 ) {
+    turn::<true, P>(ux, uy, angle, phi, shared)
+}
+
+/// [`rotate_columns`] without the angles: for a stage that turns the orientations only (the
+/// predictor of Heun's method).
+#[inline(always)]
+pub fn turn_columns<P: Fn(usize) -> f64>(
+    ux: &mut [f64],
+    uy: &mut [f64],
+    phi: P,
+    shared: Option<(f64, f64)>,
+) {
+    turn::<false, P>(ux, uy, &mut [], phi, shared)
+}
+
+/// [`rotate_columns`], the angles only `WITH_ANGLE`.
+#[inline(always)]
+fn turn<const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
+    ux: &mut [f64],
+    uy: &mut [f64],
+    angle: &mut [f64],
+    phi: P,
+    shared: Option<(f64, f64)>,
+) {
     let n = ux.len();
-    let (uy, angle) = (&mut uy[..n], &mut angle[..n]);
+    let uy = &mut uy[..n];
+    let angle = if WITH_ANGLE { &mut angle[..n] } else { angle };
     let mut k = 0;
     while k + 1 < n {
         let l = k + 1;
@@ -80,15 +105,19 @@ pub fn rotate_columns<P: Fn(usize) -> f64>(
         let (rx, ry) = apply_rotation2(F2::new(ux[k], ux[l]), F2::new(uy[k], uy[l]), c, s);
         (ux[k], ux[l]) = rx.lanes();
         (uy[k], uy[l]) = ry.lanes();
-        angle[k] += p;
-        angle[l] += q;
+        if WITH_ANGLE {
+            angle[k] += p;
+            angle[l] += q;
+        }
         k += 2;
     }
     if k < n {
         let p = phi(k);
         let (c, s) = shared.unwrap_or_else(|| rotation_factors(p));
         (ux[k], uy[k]) = apply_rotation(ux[k], uy[k], c, s);
-        angle[k] += p;
+        if WITH_ANGLE {
+            angle[k] += p;
+        }
     }
 }
 
@@ -121,6 +150,22 @@ mod tests {
                 (ux[i].to_bits(), uy[i].to_bits()),
                 (x.to_bits(), y.to_bits())
             );
+        }
+        // Without the angles: the same vectors, for an odd and an even count.
+        for m in [n, n - 1] {
+            let (mut ux, mut uy) = (ux0, uy0);
+            turn_columns(&mut ux[..m], &mut uy[..m], |i| phis[i], None);
+            for i in 0..n {
+                let (x, y) = if i < m {
+                    rotate(ux0[i], uy0[i], phis[i])
+                } else {
+                    (ux0[i], uy0[i])
+                };
+                assert_eq!(
+                    (ux[i].to_bits(), uy[i].to_bits()),
+                    (x.to_bits(), y.to_bits())
+                );
+            }
         }
     }
 

@@ -20,7 +20,7 @@ use crate::observe::{
     ContactStats, Nematic, NoObserver, Pair, PairObserver, Sample, CROSSING_FRACTION,
 };
 use crate::parallel::{self, Executor, Fastest, PairLoop, Split, Velocities};
-use crate::rotation::{rotate, rotate_columns, rotation_factors};
+use crate::rotation::{rotate, rotate_columns, rotation_factors, turn_columns};
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
 
@@ -1818,16 +1818,23 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             // Predictor: q* = q + dt V(q, t), left unwrapped so that V(q*) uses the same image.
             self.save_start();
             {
-                let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &self.saved;
-                let (xs, ys, uxs, uys, vx0, vy0, w0) =
-                    (&**xs, &**ys, &**uxs, &**uys, &**vx0, &**vy0, &**w0);
+                let [xs, ys, _, _, vx0, vy0, w0, ..] = &self.saved;
+                let (xs, ys, vx0, vy0, w0) = (&**xs, &**ys, &**vx0, &**vy0, &**w0);
+                let shared = if K::TORQUES || n == 0 {
+                    None
+                } else {
+                    Some(rotation_factors(dt * w0[0]))
+                };
+                // The orientations are still those of the start (saved, not yet changed): they
+                // turn in place, two at a time.
                 parallel::for_chunks(self.par, &mut self.cols, &|c| {
+                    let a = c.first;
                     for k in 0..c.x.len() {
-                        let i = c.first + k;
+                        let i = a + k;
                         c.x[k] = xs[i] + dt * vx0[i];
                         c.y[k] = ys[i] + dt * vy0[i];
-                        (c.ux[k], c.uy[k]) = rotate(uxs[i], uys[i], dt * w0[i]);
                     }
+                    turn_columns(c.ux, c.uy, |k| dt * w0[a + k], shared);
                 });
             }
             if let Err(e) = self.evaluate(&bx1, strain1, &mut NoObserver) {
