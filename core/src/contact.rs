@@ -288,9 +288,10 @@ impl Spherocylinder {
     /// and choose away what does not touch, where the branches skip the contact of a pair that
     /// is apart: where the branch predictor learns a step's outcomes (which repeat from step to
     /// step, up to about 1000 particles) the branches are faster, beyond it the lanes (README,
-    /// Performance). With `sift` the pairs whose centres are beyond the reach are left out first
-    /// ([`PairKernel::sifts`]; the reach is (alpha/2 + 1/2)(di + dj)): for a list by centres, whose skin holds a quarter of its pairs
-    /// there at alpha = 0.001, not for a list by spines, where that costs more than it saves.
+    /// Performance). With `sift` the pairs whose centres are beyond the reach, (alpha/2 + 1/2)
+    /// (di + dj), are left out first ([`PairKernel::sifts`]): for a list by centres, whose skin
+    /// holds a quarter of its pairs there at alpha = 0.001, not for a list by spines, where that
+    /// costs more than it saves.
     pub fn in_lanes(self, sift: bool) -> SpherocylinderLanes {
         SpherocylinderLanes { rods: self, sift }
     }
