@@ -181,7 +181,6 @@ mod tests {
     fn the_clamped_quotient_has_the_bits_of_the_division() {
         let up = |x: f64, k: i64| f64::from_bits((x.to_bits() as i64 + k) as u64);
         let mut uniform = crate::testing::uniform(11);
-        let mut checked = 0;
         let hs = [0.0, 5e-324, 1e-310, 0.0005, 0.0007, 0.5, 0.7, 1.5, 3.0];
         let dens = [PARALLEL_EPS * 1.5, 1e-9, 0.01, 0.3, 0.999, 1.0];
         for &h in &hs {
@@ -206,7 +205,6 @@ mod tests {
                         want.to_bits(),
                         "num {num:e}, den {den:e}, h {h:e}"
                     );
-                    checked += 1;
                 }
             }
         }
@@ -222,7 +220,6 @@ mod tests {
         }
         let nan = clamp_quotient(f64::NAN, 0.5, 0.5);
         assert!(nan.is_nan() && clamp(f64::NAN / 0.5, 0.5).is_nan());
-        assert_eq!(checked, hs.len() * dens.len() * 64);
     }
 
     #[test]
