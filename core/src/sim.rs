@@ -1796,13 +1796,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let n = self.n();
         if S::STAGES == 1 {
             let c = &mut self.cols;
-            // Without torques every particle turns by the same angle (the host rotation of
-            // disks): the rotation's factors are the same numbers for all, computed once.
-            let shared = if K::TORQUES || n == 0 {
-                None
-            } else {
-                Some(rotation_factors(dt * self.w[0]))
-            };
+            let shared = shared_factors::<K>(n, || dt * self.w[0]);
             let (vx, vy, w) = (&*self.vx, &*self.vy, &*self.w);
             parallel::for_chunks(self.par, c, &|c| {
                 let a = c.first;
@@ -1820,11 +1814,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             {
                 let [xs, ys, _, _, vx0, vy0, w0, ..] = &self.saved;
                 let (xs, ys, vx0, vy0, w0) = (&**xs, &**ys, &**vx0, &**vy0, &**w0);
-                let shared = if K::TORQUES || n == 0 {
-                    None
-                } else {
-                    Some(rotation_factors(dt * w0[0]))
-                };
+                let shared = shared_factors::<K>(n, || dt * w0[0]);
                 // The orientations are still those of the start (saved, not yet changed): they
                 // turn in place, two at a time.
                 parallel::for_chunks(self.par, &mut self.cols, &|c| {
@@ -1845,11 +1835,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let h = 0.5 * dt;
             let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &self.saved;
             let c = &mut self.cols;
-            let shared = if K::TORQUES || n == 0 {
-                None
-            } else {
-                Some(rotation_factors(h * (w0[0] + self.w[0])))
-            };
+            let shared = shared_factors::<K>(n, || h * (w0[0] + self.w[0]));
             let (xs, ys, uxs, uys, vx0, vy0, w0) =
                 (&**xs, &**ys, &**uxs, &**uys, &**vx0, &**vy0, &**w0);
             let (vx, vy, w) = (&*self.vx, &*self.vy, &*self.w);
@@ -1868,6 +1854,18 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.advance_clock(dt, &bx1);
         self.add_step_drift();
         Ok(())
+    }
+}
+
+/// The rotation factors all n particles share in a stage without torques (disks turn alike,
+/// with the host rotation), from the first particle's angle `phi0()`: computed once instead of
+/// per particle. `None` with torques (each particle its own) or without particles.
+#[inline(always)]
+fn shared_factors<K: PairKernel>(n: usize, phi0: impl FnOnce() -> f64) -> Option<(f64, f64)> {
+    if K::TORQUES || n == 0 {
+        None
+    } else {
+        Some(rotation_factors(phi0()))
     }
 }
 

@@ -155,9 +155,8 @@ pub fn measure_all(
         .zip(timed)
         .zip(bytes)
         .map(|((w, t), bytes)| {
-            let mut sorted = t.times.clone();
-            sorted.sort_by(f64::total_cmp);
-            let ns = sorted[sorted.len() / 2];
+            let sorted = sorted(t.times.clone());
+            let ns = middle(&sorted);
             let timed_steps = t.steps * t.times.len() as u64;
             BenchRow {
                 name: w.name.clone(),
@@ -176,9 +175,18 @@ pub fn measure_all(
 }
 
 /// The median (the upper one of an even count); `v` not empty.
-fn median(mut v: Vec<f64>) -> f64 {
+fn median(v: Vec<f64>) -> f64 {
+    middle(&sorted(v))
+}
+
+fn sorted(mut v: Vec<f64>) -> Vec<f64> {
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    v
+}
+
+/// The median of sorted values (the upper middle one of an even count).
+fn middle(sorted: &[f64]) -> f64 {
+    sorted[sorted.len() / 2]
 }
 
 /// The median over the rounds of `a`'s time over `b`'s in the same round.
