@@ -9,7 +9,11 @@
 #   --install    first install what the cross rows need (Debian packages, rustup targets).
 #                gcc-multilib conflicts with gcc-aarch64-linux-gnu on Debian 12, so the i686
 #                row uses lib32gcc-12-dev and libc6-dev-i386 for gcc -m32 instead.
-#   --host-only  only the host rows (release, opt-level 0, target-cpu=native, soft-float libm)
+#   --host-only  only the host rows (release, release with the step's baseline copy, opt-level 0,
+#                target-cpu=native, soft-float libm)
+#
+# Every row runs the step the way `shearsim run` does by default (--isa auto: its AVX2 copy where
+# the processor has it); the release-baseline row runs the baseline copy (--isa baseline).
 #
 # Exit status 1 if any row that ran differs from the golden hashes, 0 otherwise.
 set -uo pipefail
@@ -35,11 +39,13 @@ skip() { # platform, reason
 }
 
 # Runs the golden check with the given command prefix and keeps the rows of each scene's last step.
-# Platform labels have no spaces: they are the first column of the check's table.
+# Platform labels have no spaces: they are the first column of the check's table. CHECK_ARGS
+# (optional) goes to the check itself.
 check() { # platform, command...
   local platform=$1; shift
   local out rc
-  out=$("$@" golden check --platform "$platform" "$GOLDEN" 2>&1); rc=$?
+  # shellcheck disable=SC2086 # CHECK_ARGS is a list of words
+  out=$("$@" golden check --platform "$platform" ${CHECK_ARGS:-} "$GOLDEN" 2>&1); rc=$?
   if ! grep -q -E 'identical|DIFFERS' <<<"$out"; then
     skip "$platform" "the binary did not run: $(head -c 300 <<<"$out" | tr '\n' ' ')"
     return
@@ -78,7 +84,8 @@ fi
 
 HOST=$(rustc -vV | sed -n 's/^host: //p')
 echo "== host rows ($HOST)"
-build "host release" --release && check "$HOST-release" target/release/shearsim
+build "host release" --release && check "$HOST-release" target/release/shearsim \
+  && CHECK_ARGS="--isa baseline" check "$HOST-release-baseline" target/release/shearsim
 build "host opt-level 0" --profile dev && check "$HOST-opt0" target/debug/shearsim
 if RUSTFLAGS="-C target-cpu=native" build "host target-cpu=native" --release --target-dir target/cross-native; then
   check "$HOST-cpu-native" target/cross-native/release/shearsim

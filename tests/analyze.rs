@@ -21,6 +21,7 @@ fn run(dir: &std::path::Path, flow: &str) -> std::path::PathBuf {
             trace: true,
             progress: false,
             threads: Default::default(),
+            isa: Default::default(),
         },
     )
     .unwrap();

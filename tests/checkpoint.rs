@@ -38,6 +38,7 @@ fn opts(out: &Path) -> RunOptions {
         trace: true,
         progress: false,
         threads: Default::default(),
+        isa: Default::default(),
     }
 }
 

@@ -31,6 +31,7 @@ fn opts(out: &std::path::Path) -> RunOptions {
         trace: true,
         progress: false,
         threads: Default::default(),
+        isa: Default::default(),
     }
 }
 

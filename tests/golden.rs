@@ -1,9 +1,11 @@
 //! Golden hashes (fixtures/golden/hashes.toml) match on the host in debug (opt-level 0) and
-//! release builds and in this test's own build; and the check is not vacuous: a one-ulp change of
-//! one coordinate of the initial state makes every recorded hash differ, and the check says so.
+//! release builds and in this test's own build (with the step's baseline and AVX2 copies); and
+//! the check is not vacuous: a one-ulp change of one coordinate of the initial state makes every
+//! recorded hash differ, and the check says so.
 
 use std::process::Command;
 
+use shearsim::isa::Isa;
 use shearsim_tests::{shearsim_bin, workspace};
 
 fn golden() -> std::path::PathBuf {
@@ -12,17 +14,25 @@ fn golden() -> std::path::PathBuf {
 
 #[test]
 fn golden_hashes_match_in_this_build() {
-    let rows = shearsim::golden::check(&golden(), None).unwrap();
-    assert!(rows.len() >= 7 * 4, "every fixture scene at four steps");
-    for r in &rows {
-        assert!(
-            r.identical(),
-            "{} at step {}: {} (golden {})",
-            r.scene,
-            r.step,
-            r.got,
-            r.expected
-        );
+    // The step's baseline copy and, where the processor has it, its AVX2 copy (shearsim::isa).
+    let best = Isa::best();
+    if !best.avx2() {
+        eprintln!("SKIPPED: the AVX2 copy of the step: this processor does not run AVX2");
+    }
+    let mut rows = Vec::new();
+    for isa in [Isa::Baseline, best] {
+        rows = shearsim::golden::check(&golden(), None, isa).unwrap();
+        assert!(rows.len() >= 7 * 4, "every fixture scene at four steps");
+        for r in &rows {
+            assert!(
+                r.identical(),
+                "{isa}: {} at step {}: {} (golden {})",
+                r.scene,
+                r.step,
+                r.got,
+                r.expected
+            );
+        }
     }
     // Every fixture scene has golden hashes.
     let scenes: std::collections::BTreeSet<String> = rows.iter().map(|r| r.scene.clone()).collect();
@@ -58,7 +68,7 @@ fn golden_hashes_match_in_debug_and_release_binaries() {
 
 #[test]
 fn a_one_ulp_perturbation_is_reported() {
-    let rows = shearsim::golden::check(&golden(), Some(0)).unwrap();
+    let rows = shearsim::golden::check(&golden(), Some(0), Isa::best()).unwrap();
     assert!(
         rows.iter().all(|r| !r.identical()),
         "every hash changes with one ulp of x[0]"

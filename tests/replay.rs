@@ -44,6 +44,7 @@ fn recorded(dir: &Path, seed: u64) -> std::path::PathBuf {
             trace: true,
             progress: false,
             threads: Default::default(),
+            isa: Default::default(),
         },
     )
     .unwrap();
@@ -238,6 +239,7 @@ fn dump_writes_the_state_at_a_step_as_a_resumable_checkpoint_and_csv() {
             trace: true,
             progress: false,
             threads: Default::default(),
+            isa: Default::default(),
         },
     )
     .unwrap();

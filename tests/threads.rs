@@ -6,6 +6,7 @@
 use shearsim::engine::{with_engine, Buffers, Start};
 use shearsim::scene::Scene;
 use shearsim::threads::Threads;
+use shearsim_tests::run_quarters;
 
 /// Dense sheared scenes with many contacts and list rebuilds in a few hundred steps.
 fn scene(alpha: f64, integrator: &str) -> Scene {
@@ -20,15 +21,7 @@ fn scene(alpha: f64, integrator: &str) -> Scene {
 fn run(s: &Scene, threads: usize) -> (u64, u64, Vec<f64>) {
     let mut bufs = Buffers::for_scene(s).unwrap();
     bufs.set_threads(Threads::new(threads).unwrap());
-    let (hash, builds) = with_engine(s, &mut bufs, Start::Fresh, |e| {
-        for _ in 0..4 {
-            e.steps(s.total_steps() / 4 - 1).unwrap();
-            e.step_observed().unwrap();
-        }
-        (e.state_hash(), e.list_builds())
-    })
-    .unwrap();
-    (hash, builds, bufs.arena.clone())
+    run_quarters(s, &mut bufs)
 }
 
 #[test]

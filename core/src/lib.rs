@@ -6,7 +6,8 @@
 //! (`+ - * / sqrt`) in a canonical order, so a run is bit-for-bit reproducible across platforms,
 //! optimisation levels, neighbour-list settings and resumes (see DESIGN.md, determinism rules).
 #![no_std]
-// Only `lanes` (packed IEEE arithmetic through intrinsics) may use `unsafe`.
+// Only `lanes` (packed IEEE arithmetic through intrinsics) and the calls of the step's AVX2 copy
+// (`#[target_feature]` functions in `sim` and `parallel`) may use `unsafe`.
 #![deny(unsafe_code)]
 // Structure-of-arrays loops index several parallel columns by particle: an index reads best.
 #![allow(clippy::needless_range_loop)]

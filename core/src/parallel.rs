@@ -37,8 +37,9 @@ pub const MAX_WORKERS: usize = 16;
 /// A pair closer than the overlap limit: (i, j, overlap 1 - r/d).
 pub type TooClose = (usize, usize, f64);
 
-/// What the pair loop reads: the state's columns and the half list's rows.
-pub struct PairLoop<'c, K: PairKernel> {
+/// What the pair loop reads: the state's columns and the half list's rows. With `AVX2`, the
+/// functions it keeps out of line are compiled for AVX2 (see [`crate::sim::Sim::use_avx2`]).
+pub struct PairLoop<'c, K: PairKernel, const AVX2: bool = false> {
     pub kernel: K,
     pub bx: LeesEdwards,
     pub cols: Columns<'c>,
@@ -50,7 +51,7 @@ pub struct PairLoop<'c, K: PairKernel> {
     pub min_fraction: f64,
 }
 
-impl<K: PairKernel> PairLoop<'_, K> {
+impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     /// Shows every listed overlapping pair (i, j) of the rows `rows` with `want(j)`, in order,
     /// to `f` with its minimum-image vector from i to j; stops at the first pair closer than the
     /// overlap limit.
@@ -272,8 +273,44 @@ impl<K: PairKernel> PairLoop<'_, K> {
     /// contact, with the contact passed through memory. As one function per batch `f` is
     /// inlined into it: 4% fewer instructions in the alpha = 1 bench scene (cachegrind; the
     /// timings in README, Performance).
-    #[inline(never)]
+    #[inline(always)]
+    #[allow(unsafe_code)]
     fn show_staged<F: FnMut(usize, usize, &Contact)>(
+        &self,
+        f: &mut F,
+        batch: &[Staged],
+    ) -> Result<(), TooClose> {
+        #[cfg(target_arch = "x86_64")]
+        if AVX2 {
+            // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
+            return unsafe { self.show_staged_avx2(f, batch) };
+        }
+        self.show_staged_base(f, batch)
+    }
+
+    #[inline(never)]
+    fn show_staged_base<F: FnMut(usize, usize, &Contact)>(
+        &self,
+        f: &mut F,
+        batch: &[Staged],
+    ) -> Result<(), TooClose> {
+        self.show_staged_in(f, batch)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn show_staged_avx2<F: FnMut(usize, usize, &Contact)>(
+        &self,
+        f: &mut F,
+        batch: &[Staged],
+    ) -> Result<(), TooClose> {
+        self.show_staged_in(f, batch)
+    }
+
+    #[inline(always)]
+    fn show_staged_in<F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
         batch: &[Staged],
@@ -577,10 +614,11 @@ pub struct Chunk<'t> {
 
 /// Runs `f` over the state columns in contiguous chunks, one per worker (one chunk without an
 /// executor). For per-particle updates, whose results do not depend on the chunks.
-pub fn for_chunks(
+#[inline(always)]
+pub fn for_chunks<F: Fn(&mut Chunk<'_>) + Sync>(
     exec: Option<&dyn Executor>,
     cols: &mut ColumnsMut<'_>,
-    f: &(dyn Fn(&mut Chunk<'_>) + Sync),
+    f: &F,
 ) {
     let n = cols.x.len();
     let workers = exec.map_or(1, |e| e.workers().clamp(1, MAX_WORKERS));
@@ -618,7 +656,9 @@ pub fn for_chunks(
     };
     match exec {
         Some(e) if workers > 1 => e.run(&mut tasks, &run),
-        _ => Serial(1).run(&mut tasks, &run),
+        // Called here, not through an executor, `f` is compiled into the caller (with its
+        // instruction set).
+        _ => tasks.iter_mut().for_each(run),
     }
 }
 
@@ -739,9 +779,10 @@ pub fn split_rows(row_start: &[u32], workers: usize, bounds: &mut [usize; MAX_WO
 /// The elastic forces (and torques) of the listed contacts into fx, fy, tau, then, with `vel`,
 /// the velocities, split over the executor's workers: the same bits as the serial loops.
 /// `split` must have been updated for the pair loop's list and the executor's workers.
-pub fn evaluate<K: PairKernel>(
+#[allow(unsafe_code)]
+pub fn evaluate<K: PairKernel, const AVX2: bool>(
     exec: &dyn Executor,
-    pl: &PairLoop<'_, K>,
+    pl: &PairLoop<'_, K, AVX2>,
     split: &Split,
     vel: Option<&Velocities<'_>>,
     fx: &mut [f64],
@@ -772,6 +813,11 @@ pub fn evaluate<K: PairKernel>(
     }
     exec.run(&mut tasks, &|t| {
         if let Task::Forces(t) = t {
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 {
+                // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
+                return unsafe { work_avx2(pl, vel, t) };
+            }
             work(pl, vel, t)
         }
     });
@@ -785,8 +831,25 @@ pub fn evaluate<K: PairKernel>(
     Ok(out)
 }
 
+/// [`work`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(unsafe_code)]
+unsafe fn work_avx2<K: PairKernel, const AVX2: bool>(
+    pl: &PairLoop<'_, K, AVX2>,
+    vel: Option<&Velocities<'_>>,
+    t: &mut ForceTask<'_>,
+) {
+    work(pl, vel, t)
+}
+
 /// One worker's forces and velocities (see the module text).
-fn work<K: PairKernel>(pl: &PairLoop<'_, K>, vel: Option<&Velocities<'_>>, t: &mut ForceTask<'_>) {
+#[inline]
+fn work<K: PairKernel, const AVX2: bool>(
+    pl: &PairLoop<'_, K, AVX2>,
+    vel: Option<&Velocities<'_>>,
+    t: &mut ForceTask<'_>,
+) {
     let (a, b) = (t.rows.start, t.rows.end);
     let (fx, fy, tau) = (&mut *t.fx, &mut *t.fy, &mut *t.tau);
     fx.fill(0.0);
@@ -947,7 +1010,7 @@ mod tests {
         fill_advance(row_start, advance);
         let mut arena = [0.0; 6 * 2000];
         let cols = ColumnsMut::split(&mut arena, n).unwrap();
-        let pl = PairLoop {
+        let pl: PairLoop<Always> = PairLoop {
             kernel: Always,
             bx: LeesEdwards::new(100.0, 0.0),
             cols: cols.view(),

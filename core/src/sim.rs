@@ -258,6 +258,8 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     built_in_step: bool,
     /// The workers of the parallel force and velocity loops, when lent.
     par: Option<&'a dyn Executor>,
+    /// The step runs as code compiled for AVX2 ([`Sim::use_avx2`]).
+    avx2: bool,
     /// The parallel loop's split of the current list over the workers.
     split: Split,
     _scheme: PhantomData<S>,
@@ -525,6 +527,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             step_dt: params.dt,
             built_in_step: false,
             par: None,
+            avx2: false,
             split: Split::default(),
             _scheme: PhantomData,
         })
@@ -663,6 +666,22 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// How the initial configuration was made, when [`Sim::place_random`] made it.
     pub fn placement(&self) -> Option<Placement> {
         self.placement
+    }
+
+    /// Runs every step as code compiled for AVX2 (the same operations in the same order, so the
+    /// same bits: only the instructions differ).
+    ///
+    /// # Safety
+    /// The processor must have AVX2 (`is_x86_feature_detected!("avx2")`).
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    pub unsafe fn use_avx2(&mut self, on: bool) {
+        self.avx2 = on;
+    }
+
+    /// Whether the steps run as code compiled for AVX2 ([`Sim::use_avx2`]).
+    pub fn runs_avx2(&self) -> bool {
+        self.avx2
     }
 
     /// Splits the force and velocity loops of unobserved evaluations over `exec`'s workers.
@@ -1122,14 +1141,14 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         strain: f64,
         obs: &mut O,
     ) -> Result<(), Error> {
-        self.forces_then_velocities(bx, strain, obs, false)
+        self.forces_then_velocities::<_, false>(bx, strain, obs, false)
             .map(|_| ())
     }
 
     /// [`Sim::accumulate_forces`]; with `velocities`, when the loop runs on the parallel
     /// workers, they also turn their forces into velocities and the fastest particle is returned
     /// (`None`: the caller computes the velocities).
-    fn forces_then_velocities<O: PairObserver>(
+    fn forces_then_velocities<O: PairObserver, const AVX2: bool>(
         &mut self,
         bx: &LeesEdwards,
         strain: f64,
@@ -1144,7 +1163,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             self.split
                 .update(row_start, nbrs, exec.workers(), self.list.builds());
         }
-        let pl = PairLoop {
+        let pl = PairLoop::<K, AVX2> {
             kernel,
             bx: *bx,
             cols: self.cols.view(),
@@ -1237,7 +1256,38 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     }
 
     /// Elastic forces and torques at the current columns, then the velocities V(q) into vx, vy, w.
-    fn evaluate<O: PairObserver>(
+    #[allow(unsafe_code)]
+    fn evaluate<O: PairObserver, const AVX2: bool>(
+        &mut self,
+        bx: &LeesEdwards,
+        strain: f64,
+        obs: &mut O,
+    ) -> Result<(), Error> {
+        #[cfg(target_arch = "x86_64")]
+        if AVX2 {
+            // SAFETY: AVX2 instances run only below `advance_avx2`.
+            return unsafe { self.evaluate_avx2(bx, strain, obs) };
+        }
+        self.evaluate_in::<O, false>(bx, strain, obs)
+    }
+
+    /// [`Sim::evaluate_in`] compiled for AVX2, for the schemes that evaluate more than once per
+    /// step (the compiler does not inline the evaluation into the step there).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn evaluate_avx2<O: PairObserver>(
+        &mut self,
+        bx: &LeesEdwards,
+        strain: f64,
+        obs: &mut O,
+    ) -> Result<(), Error> {
+        self.evaluate_in::<O, true>(bx, strain, obs)
+    }
+
+    #[inline]
+    fn evaluate_in<O: PairObserver, const AVX2: bool>(
         &mut self,
         bx: &LeesEdwards,
         strain: f64,
@@ -1247,7 +1297,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             particle: fastest,
             speed2,
             check,
-        } = match self.forces_then_velocities(bx, strain, obs, true)? {
+        } = match self.forces_then_velocities::<_, AVX2>(bx, strain, obs, true)? {
             Some(f) => f,
             None => {
                 let vel = velocities!(self);
@@ -1337,7 +1387,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (nematic, angle_sum, head) = self.pre_sample();
         let bx = self.box_at(self.header.le_offset);
         // Not a step: the displacement guard (dt times the speed) does not apply.
-        self.evaluate_unguarded(&bx, self.header.strain, &mut stats)?;
+        self.evaluate_unguarded::<_, false>(&bx, self.header.strain, &mut stats)?;
         let mut wsum = 0.0;
         for &w in self.w.iter() {
             wsum += w;
@@ -1418,7 +1468,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// q(t + dt) = q + dt/6 (k1 + 2 k2 + 2 k3 + k4). The saved velocity columns accumulate the sum.
     /// Stage positions stay unwrapped (so every stage sees the same images); angles are rotated
     /// from the start of the step, which is exact in 2D where rotations commute.
-    fn rk4_stages(
+    fn rk4_stages<const AVX2: bool>(
         &mut self,
         dt: f64,
         strain0: f64,
@@ -1445,7 +1495,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                     c.uy[i] = uy;
                 }
             }
-            if let Err(e) = self.evaluate(bx, strain, &mut NoObserver) {
+            if let Err(e) = self.evaluate::<_, AVX2>(bx, strain, &mut NoObserver) {
                 self.restore_saved();
                 return Err(e);
             }
@@ -1478,7 +1528,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// when its largest error component (positions in D_s, angles in radians) is within the
     /// tolerance; a stage that trips the stability guard is a rejection. The next step is
     /// h * clamp(0.9 (1/e)^(1/3), 0.2, 5), at most dt_max.
-    fn bs23_step<O: PairObserver>(
+    fn bs23_step<O: PairObserver, const AVX2: bool>(
         &mut self,
         obs: &mut O,
         first: &mut FirstStage<'_>,
@@ -1488,7 +1538,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         // k1 does not depend on the step: the displacement guard (dt times speed) applies to the
         // attempts, where it rejects a step that is too large and shrinks it.
         self.dt = 0.0;
-        self.evaluate(&bx0, strain0, obs)?;
+        self.evaluate::<_, AVX2>(&bx0, strain0, obs)?;
         if O::ACTIVE {
             first.record(self.w);
         }
@@ -1500,7 +1550,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let h_step = if clamped { room } else { h };
             self.dt = h_step;
             self.step_dt = h_step;
-            let outcome = self.bs23_attempt(h_step, strain0);
+            let outcome = self.bs23_attempt::<AVX2>(h_step, strain0);
             let shrink = match outcome {
                 Ok(e) if e <= 1.0 => {
                     self.bs23_accept(h_step);
@@ -1538,7 +1588,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     }
 
     /// Stages 2 to 4 of one attempt; returns the error norm. Leaves q' (unwrapped) in the columns.
-    fn bs23_attempt(&mut self, h: f64, strain0: f64) -> Result<f64, Error> {
+    fn bs23_attempt<const AVX2: bool>(&mut self, h: f64, strain0: f64) -> Result<f64, Error> {
         let n = self.n();
         let gdot = self.flow.strain_rate();
         // (stage fraction c, coefficients on k1, k2) for the positions of stages 2 and 3.
@@ -1562,7 +1612,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 }
             }
             let bx = self.box_after(c * h);
-            self.evaluate(&bx, strain0 + gdot * (c * h), &mut NoObserver)?;
+            self.evaluate::<_, AVX2>(&bx, strain0 + gdot * (c * h), &mut NoObserver)?;
             let base = 7 + 3 * k;
             self.saved[base].copy_from_slice(self.vx);
             self.saved[base + 1].copy_from_slice(self.vy);
@@ -1584,7 +1634,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             }
         }
         let bx1 = self.box_after(h);
-        self.evaluate(&bx1, strain0 + gdot * h, &mut NoObserver)?;
+        self.evaluate::<_, AVX2>(&bx1, strain0 + gdot * h, &mut NoObserver)?;
         let sv = &self.saved;
         let mut e: f64 = 0.0;
         for i in 0..n {
@@ -1636,7 +1686,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
 
     /// [`Sim::evaluate`] without the step-displacement guard (a configuration that is not a
     /// stage of an explicit step: a sample, or the start of an implicit step).
-    fn evaluate_unguarded<O: PairObserver>(
+    fn evaluate_unguarded<O: PairObserver, const AVX2: bool>(
         &mut self,
         bx: &LeesEdwards,
         strain: f64,
@@ -1644,7 +1694,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     ) -> Result<(), Error> {
         let dt = self.dt;
         self.dt = 0.0;
-        let result = self.evaluate(bx, strain, obs);
+        let result = self.evaluate::<_, AVX2>(bx, strain, obs);
         self.dt = dt;
         result
     }
@@ -1661,7 +1711,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// linearisation at q0, the explicit Euler displacement as the first guess, a conjugate-
     /// gradient solve, then the update. The guard checks the solved displacement (less the affine
     /// flow) against the skin; the state is untouched when the step fails.
-    fn implicit_step<O: PairObserver>(
+    fn implicit_step<O: PairObserver, const AVX2: bool>(
         &mut self,
         obs: &mut O,
         first: &mut FirstStage<'_>,
@@ -1679,7 +1729,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         };
         // The explicit guard (dt times the speed) does not bound an implicit step; the solved
         // displacement is checked below instead.
-        let result = self.evaluate_unguarded(&bx0, strain0, &mut Both(obs, &mut rec));
+        let result = self.evaluate_unguarded::<_, AVX2>(&bx0, strain0, &mut Both(obs, &mut rec));
         let (count, overflow) = (rec.count, rec.overflow);
         self.contact_ij = rec.ij;
         self.contact_g = rec.g;
@@ -1771,17 +1821,46 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
 
     /// One step of the scheme; the first stage is observed by `obs`, and with an active observer
     /// the first-stage angular velocities are recorded in `first`.
+    #[allow(unsafe_code)]
     fn advance_with<O: PairObserver>(
+        &mut self,
+        obs: &mut O,
+        first: &mut FirstStage<'_>,
+    ) -> Result<(), Error> {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: set only by `use_avx2`, whose caller has checked that the processor has AVX2.
+            return unsafe { self.advance_avx2(obs, first) };
+        }
+        self.advance_in::<O, false>(obs, first)
+    }
+
+    /// [`Sim::advance_in`] compiled for AVX2: its own copy of the step's functions (the `AVX2`
+    /// instances), which the compiler inlines here as it inlines the others into `advance_with`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn advance_avx2<O: PairObserver>(
+        &mut self,
+        obs: &mut O,
+        first: &mut FirstStage<'_>,
+    ) -> Result<(), Error> {
+        self.advance_in::<O, true>(obs, first)
+    }
+
+    #[inline]
+    fn advance_in<O: PairObserver, const AVX2: bool>(
         &mut self,
         obs: &mut O,
         first: &mut FirstStage<'_>,
     ) -> Result<(), Error> {
         (self.stage_speed, self.built_in_step, self.step_dt) = (0.0, false, self.dt);
         if S::ADAPTIVE {
-            return self.bs23_step(obs, first);
+            return self.bs23_step::<_, AVX2>(obs, first);
         }
         if S::IMPLICIT {
-            return self.implicit_step(obs, first);
+            return self.implicit_step::<_, AVX2>(obs, first);
         }
         let dt = self.dt;
         let dstrain = self.flow.strain_rate() * dt;
@@ -1789,7 +1868,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let strain1 = strain0 + dstrain;
         let bx0 = self.box_at(self.header.le_offset);
         let bx1 = self.box_after(dt);
-        self.evaluate(&bx0, strain0, obs)?;
+        self.evaluate::<_, AVX2>(&bx0, strain0, obs)?;
         if O::ACTIVE {
             first.record(self.w);
         }
@@ -1807,7 +1886,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 rotate_columns(c.ux, c.uy, c.angle, |k| dt * w[a + k], shared);
             });
         } else if S::STAGES == 4 {
-            self.rk4_stages(dt, strain0, dstrain, &bx1)?;
+            self.rk4_stages::<AVX2>(dt, strain0, dstrain, &bx1)?;
         } else {
             // Predictor: q* = q + dt V(q, t), left unwrapped so that V(q*) uses the same image.
             self.save_start();
@@ -1827,7 +1906,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                     turn_columns(c.ux, c.uy, |k| dt * w0[a + k], shared);
                 });
             }
-            if let Err(e) = self.evaluate(&bx1, strain1, &mut NoObserver) {
+            if let Err(e) = self.evaluate::<_, AVX2>(&bx1, strain1, &mut NoObserver) {
                 self.restore_saved();
                 return Err(e);
             }

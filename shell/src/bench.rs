@@ -8,6 +8,7 @@ use std::fmt::Write as _;
 use std::time::Instant;
 
 use crate::engine::{explain, with_engine, Buffers, Engine, Start};
+use crate::isa::Isa;
 use crate::scene::Scene;
 use crate::threads::Threads;
 
@@ -103,9 +104,10 @@ struct Timed {
 /// whose speed swings over minutes, a slow stretch then falls on every row of that round rather
 /// than on all the repeats of one row, and the table's ratios (against the first row, and the
 /// thread speed-ups) are medians of the ratios within each round. `progress` hears each
-/// workload's warm-up and each round as they end.
+/// workload's warm-up and each round as they end. Every step is compiled for `isa`.
 pub fn measure_all(
     ws: &[Workload],
+    isa: Isa,
     warmup: u64,
     seconds: f64,
     repeats: usize,
@@ -115,6 +117,7 @@ pub fn measure_all(
     for w in ws {
         let mut b = Buffers::for_scene(&w.scene).map_err(|e| explain(&e, &w.scene))?;
         b.set_threads(w.threads);
+        b.set_isa(isa);
         bufs.push(b);
     }
     let bytes: Vec<f64> = bufs.iter().map(|b| b.layout.bytes_per_particle()).collect();
@@ -305,7 +308,10 @@ mod tests {
             })
             .collect();
         let mut heard = Vec::new();
-        let rows = measure_all(&ws, 5, 1e-6, 2, &mut |m| heard.push(m.to_string())).unwrap();
+        let rows = measure_all(&ws, Isa::best(), 5, 1e-6, 2, &mut |m| {
+            heard.push(m.to_string())
+        })
+        .unwrap();
         assert_eq!(rows.len(), 3);
         for (r, w) in rows.iter().zip(&ws) {
             assert_eq!(r.rounds.len(), 2);

@@ -12,6 +12,7 @@ use shearsim_core::sim::{
 use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
+use crate::isa::Isa;
 use crate::scene::{Composition, Integrator, ListBy, Scene};
 use crate::threads::{Pool, Threads};
 
@@ -33,6 +34,8 @@ pub trait Engine {
     fn columns(&self) -> Columns<'_>;
     fn state_hash(&self) -> u64;
     fn list_builds(&self) -> u64;
+    /// Whether the step runs its AVX2 copy ([`Buffers::set_isa`]).
+    fn runs_avx2(&self) -> bool;
     /// Entries of the neighbour list as last built.
     fn listed_pairs(&self) -> usize;
     /// The neighbour list's bound and exact value of the particles' deviation since its build
@@ -89,6 +92,9 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     fn list_builds(&self) -> u64 {
         Sim::list_builds(self)
     }
+    fn runs_avx2(&self) -> bool {
+        Sim::runs_avx2(self)
+    }
     fn listed_pairs(&self) -> usize {
         Sim::listed_pairs(self)
     }
@@ -130,6 +136,8 @@ pub struct Buffers {
     pub layout: Layout,
     /// Threads of the force and velocity loops.
     pub threads: Pool,
+    /// The instruction set of the step (the best the processor has unless set).
+    pub isa: Isa,
 }
 
 /// The reach of the kernel a scene uses, for sizing the lists.
@@ -279,6 +287,7 @@ impl Buffers {
             lists: vec![0; layout.lists],
             layout,
             threads: Pool::new(Threads(1)),
+            isa: Isa::best(),
         })
     }
 
@@ -288,6 +297,11 @@ impl Buffers {
         if self.threads.threads() != threads {
             self.threads = Pool::new(threads);
         }
+    }
+
+    /// Runs the step compiled for `isa` (the same bits, see [`crate::isa`]).
+    pub fn set_isa(&mut self, isa: Isa) {
+        self.isa = isa;
     }
 }
 
@@ -378,6 +392,11 @@ pub fn with_engine<R>(
         }
         if bufs.threads.threads().0 > 1 {
             sim.set_parallel(&bufs.threads)?;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if let Isa::Avx2(_) = bufs.isa {
+            // SAFETY: an `Isa::Avx2` is made only after the processor was found to have AVX2.
+            unsafe { sim.use_avx2(true) };
         }
         if start == Start::Fresh {
             let seed = sim.header().seed;

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::engine::{explain, with_engine, Buffers, Start};
+use crate::isa::Isa;
 use crate::scene::Scene;
 
 /// The golden file: a list of scenes with the steps at which hashes are recorded.
@@ -63,9 +64,15 @@ impl GoldenFile {
     }
 }
 
-/// The state hashes of `scene` from a fresh start after each step count in `at`; with `perturb`,
-/// x of particle `perturb` is changed by one ulp right after the initial configuration is made.
-pub fn hashes(scene: &Scene, at: &[u64], perturb: Option<usize>) -> Result<Vec<u64>, String> {
+/// The state hashes of `scene` from a fresh start after each step count in `at`, the step
+/// compiled for `isa`; with `perturb`, x of particle `perturb` is changed by one ulp right after
+/// the initial configuration is made.
+pub fn hashes(
+    scene: &Scene,
+    at: &[u64],
+    perturb: Option<usize>,
+    isa: Isa,
+) -> Result<Vec<u64>, String> {
     let mut scene = scene.resolved();
     let last = at.last().copied().unwrap_or(0);
     if scene.total_steps() < last {
@@ -73,6 +80,7 @@ pub fn hashes(scene: &Scene, at: &[u64], perturb: Option<usize>) -> Result<Vec<u
         scene.run.strain = None;
     }
     let mut bufs = Buffers::for_scene(&scene).map_err(|e| explain(&e, &scene))?;
+    bufs.set_isa(isa);
     with_engine(
         &scene,
         &mut bufs,
@@ -98,13 +106,13 @@ fn scene_path(golden: &Path, file: &str) -> PathBuf {
     golden.parent().unwrap_or(Path::new(".")).join(file)
 }
 
-/// Recomputes every hash of a golden file.
-pub fn check(golden: &Path, perturb: Option<usize>) -> Result<Vec<Row>, String> {
+/// Recomputes every hash of a golden file, the step compiled for `isa`.
+pub fn check(golden: &Path, perturb: Option<usize>, isa: Isa) -> Result<Vec<Row>, String> {
     let g = GoldenFile::read(golden)?;
     let mut rows = Vec::new();
     for s in &g.scenes {
         let scene = Scene::from_file(&scene_path(golden, &s.file)).map_err(|e| e.to_string())?;
-        let got = hashes(&scene, &s.at, perturb)?;
+        let got = hashes(&scene, &s.at, perturb, isa)?;
         for ((step, expected), got) in s.at.iter().zip(&s.hashes).zip(got) {
             rows.push(Row {
                 scene: s.file.clone(),
@@ -123,7 +131,7 @@ pub fn write(golden: &Path) -> Result<(), String> {
     let mut g = GoldenFile::read(golden)?;
     for s in &mut g.scenes {
         let scene = Scene::from_file(&scene_path(golden, &s.file)).map_err(|e| e.to_string())?;
-        s.hashes = hashes(&scene, &s.at, None)?
+        s.hashes = hashes(&scene, &s.at, None, Isa::best())?
             .iter()
             .map(|h| format!("{h:016x}"))
             .collect();

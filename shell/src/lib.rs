@@ -11,6 +11,7 @@ pub mod driver;
 pub mod engine;
 pub mod golden;
 pub mod inspect;
+pub mod isa;
 pub mod replay;
 pub mod run;
 pub mod scene;

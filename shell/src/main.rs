@@ -4,6 +4,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use shearsim::isa::{Isa, IsaChoice};
 use shearsim::run::{format_report, resume, run_scene, RunOptions, Until};
 use shearsim::scene::Scene;
 use shearsim::threads::Threads;
@@ -129,6 +130,9 @@ struct BenchArgs {
     /// comma separated [default: none].
     #[arg(long, value_delimiter = ',', value_name = "SIZES")]
     rod_sizes: Vec<usize>,
+    /// Instruction set of the step: auto (avx2 where the processor has it), avx2, baseline.
+    #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
+    isa: Isa,
 }
 
 #[derive(clap::Args)]
@@ -211,6 +215,9 @@ enum GoldenCommand {
         /// the check notices the smallest change there is).
         #[arg(long, value_name = "PARTICLE")]
         perturb_ulp: Option<usize>,
+        /// Instruction set of the step: auto (avx2 where the processor has it), avx2, baseline.
+        #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
+        isa: Isa,
     },
     /// Recompute and rewrite every hash of a golden file.
     Write {
@@ -272,6 +279,14 @@ struct OutputFlags {
     /// Threads of the pair loop, 1 to 16 (for large N; changes speed, never results).
     #[arg(long, value_name = "T", default_value = "1", value_parser = parse_threads)]
     threads: Threads,
+    /// Instruction set of the step: auto (avx2 where the processor has it), avx2, baseline
+    /// (changes speed, never results).
+    #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
+    isa: Isa,
+}
+
+fn parse_isa(s: &str) -> Result<Isa, String> {
+    Isa::choose(IsaChoice::parse(s)?)
 }
 
 fn parse_threads(s: &str) -> Result<Threads, String> {
@@ -292,6 +307,7 @@ impl OutputFlags {
             trace: !self.no_trace,
             progress: !self.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
             threads: self.threads,
+            isa: self.isa,
         }
     }
 }
@@ -460,14 +476,20 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
     }
     let workloads = standard(&a.sizes, &a.threads, &a.rod_sizes)?;
     println!(
-        "shearsim {} ({}), release build: {}",
+        "shearsim {} ({}), release build: {}, instruction set: {}",
         env!("CARGO_PKG_VERSION"),
         env!("SHEARSIM_TARGET"),
-        !cfg!(debug_assertions)
+        !cfg!(debug_assertions),
+        a.isa
     );
-    let rows = measure_all(&workloads, a.warmup, a.seconds, a.repeats, &mut |m| {
-        eprintln!("{m}")
-    })?;
+    let rows = measure_all(
+        &workloads,
+        a.isa,
+        a.warmup,
+        a.seconds,
+        a.repeats,
+        &mut |m| eprintln!("{m}"),
+    )?;
     print!("{}", table(&rows, a.repeats));
     Ok(ExitCode::SUCCESS)
 }
@@ -633,8 +655,9 @@ fn run_tool(c: Command) -> Result<ExitCode, String> {
             file,
             platform,
             perturb_ulp,
+            isa,
         }) => {
-            let rows = shearsim::golden::check(&file, perturb_ulp)?;
+            let rows = shearsim::golden::check(&file, perturb_ulp, isa)?;
             let platform = platform.unwrap_or_else(|| env!("SHEARSIM_TARGET").to_string());
             print!("{}", shearsim::golden::format_rows(&rows, &platform));
             Ok(if rows.iter().all(|r| r.identical()) {

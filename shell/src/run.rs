@@ -15,6 +15,7 @@ use crate::checkpoint::Checkpoint;
 use crate::distributions::Distributions;
 use crate::driver::{Drive, Stop};
 use crate::engine::{explain, with_engine, Buffers, Engine, Start};
+use crate::isa::Isa;
 use crate::scene::Scene;
 use crate::threads::Threads;
 use crate::trace::{distributions_message, Sink, TraceWriter};
@@ -32,6 +33,8 @@ pub struct RunOptions {
     pub progress: bool,
     /// Threads of the pair loop (changes speed, never results).
     pub threads: Threads,
+    /// The instruction set of the step (changes speed, never results).
+    pub isa: Isa,
 }
 
 /// What a finished run reports.
@@ -55,6 +58,8 @@ pub struct RunReport {
     pub bytes_per_particle: f64,
     /// Threads of the pair loop.
     pub threads: usize,
+    /// The instruction set the step ran in.
+    pub isa: String,
     /// How the initial configuration was made.
     pub placement: String,
     /// Final state hash, 16 hex digits.
@@ -232,6 +237,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
     let mut bufs = Buffers::for_scene(&scene)
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
     bufs.set_threads(opts.threads);
+    bufs.set_isa(opts.isa);
     let averages = RunAverages::new(scene.gdot(), scene.transient_steps());
     let distributions = Distributions::for_scene(&scene, &bufs.header)
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
@@ -289,6 +295,7 @@ pub fn resume(
     let mut bufs = Buffers::holding(&scene, ck.header, &ck.arena)
         .map_err(|e| RunError(format!("checkpoint: {e}")))?;
     bufs.set_threads(opts.threads);
+    bufs.set_isa(opts.isa);
     let distributions = Distributions::resumed(&scene, &ck.header, &ck.driver.observers)
         .map_err(|e| RunError(format!("checkpoint: {e}")))?;
     let trace = opts.out.join(trace_name);
@@ -420,6 +427,7 @@ fn execute(
         list_by: list_by.into(),
         bytes_per_particle,
         threads: opts.threads.0,
+        isa: opts.isa.to_string(),
         placement: match placement {
             Some(p) => {
                 let drawn = match p.drawn_at_fraction {
@@ -521,9 +529,9 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
             s.block_len, s.blocks, s.block_correlation, threshold
         );
     }
-    let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s ({} thread{})",
+    let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s ({} thread{}, {})",
         r.steps, r.wall_seconds, r.steps_per_second, r.ns_per_particle_step, r.particle_steps_per_second,
-        r.threads, if r.threads == 1 { "" } else { "s" });
+        r.threads, if r.threads == 1 { "" } else { "s" }, r.isa);
     let _ = writeln!(out, "initial configuration: {}", r.placement);
     let _ = writeln!(
         out,

@@ -153,3 +153,21 @@ pub fn temp_dir(name: &str) -> TempDir {
     std::fs::create_dir_all(&d).unwrap();
     TempDir(d)
 }
+
+/// Runs `s` from its fresh start in `bufs`, observing every quarter's last step: the final state
+/// hash, the list builds and the arena (for runs that must agree bit for bit).
+pub fn run_quarters(
+    s: &shearsim::scene::Scene,
+    bufs: &mut shearsim::engine::Buffers,
+) -> (u64, u64, Vec<f64>) {
+    use shearsim::engine::{with_engine, Start};
+    let (hash, builds) = with_engine(s, bufs, Start::Fresh, |e| {
+        for _ in 0..4 {
+            e.steps(s.total_steps() / 4 - 1).unwrap();
+            e.step_observed().unwrap();
+        }
+        (e.state_hash(), e.list_builds())
+    })
+    .unwrap();
+    (hash, builds, bufs.arena.clone())
+}
