@@ -265,6 +265,8 @@ fn help_explains_every_option() {
         "--force",
         "--no-trace",
         "--quiet",
+        "--threads",
+        "--isa",
     ] {
         assert!(help.contains(flag), "run --help lacks {flag}");
     }
@@ -277,6 +279,55 @@ fn help_explains_every_option() {
     for entry in std::fs::read_dir(workspace().join("fixtures/scenes")).unwrap() {
         let p = entry.unwrap().path();
         shearsim::scene::Scene::from_file(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    }
+}
+
+#[test]
+fn the_instruction_set_is_checked_named_and_changes_no_bit() {
+    let dir = temp_dir("isa");
+    let scene = dir.join("good.toml");
+    std::fs::write(&scene, GOOD).unwrap();
+    // An unknown choice is refused before anything is written, naming the allowed values.
+    let bad_out = dir.join("bad");
+    let bad = shearsim(&["run", "--isa", "sse4"], &scene, &bad_out);
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success());
+    assert!(
+        err.contains("\"sse4\"") && err.contains("auto, avx2, baseline"),
+        "{err}"
+    );
+    assert!(!bad_out.exists());
+    // Each copy of the step runs the same bits; the summary names the one that ran.
+    let best = shearsim::isa::Isa::best();
+    let mut hashes = Vec::new();
+    for (choice, named) in [
+        ("baseline", "baseline".to_string()),
+        ("auto", best.to_string()),
+    ] {
+        let out_dir = dir.join(choice);
+        let run = shearsim(&["run", "--isa", choice, "--quiet"], &scene, &out_dir);
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        hashes.push(String::from_utf8_lossy(&run.stdout).trim().to_string());
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out_dir.join("summary.json")).unwrap()).unwrap();
+        let isa = summary["isa"].as_str().unwrap();
+        assert!(isa.starts_with(&named), "{choice}: summary says {isa}");
+    }
+    assert_eq!(hashes[0], hashes[1]);
+    assert!(!hashes[0].is_empty());
+    // Asking for AVX2 works exactly where auto picks it, and is an error naming it elsewhere.
+    let avx2 = shearsim(
+        &["run", "--isa", "avx2", "--quiet"],
+        &scene,
+        &dir.join("avx2"),
+    );
+    assert_eq!(avx2.status.success(), best.avx2());
+    if !best.avx2() {
+        assert!(String::from_utf8_lossy(&avx2.stderr).contains("does not run AVX2"));
     }
 }
 

@@ -225,7 +225,7 @@ impl<const Q: usize, const B: usize> Blocks<Q, B> {
         }
         Estimate {
             mean,
-            error: libm::sqrt(ss * (nb - 1) as f64 / nb as f64),
+            error: crate::lanes::sqrt(ss * (nb - 1) as f64 / nb as f64),
         }
     }
 }
@@ -412,10 +412,10 @@ impl RunAverages {
             blocks: b.complete_blocks(),
             block_len: b.block_len(),
             block_correlation,
-            s2_tensor: b.jackknife(|m| libm::sqrt(m[q::C] * m[q::C] + m[q::S] * m[q::S])),
+            s2_tensor: b.jackknife(|m| crate::lanes::sqrt(m[q::C] * m[q::C] + m[q::S] * m[q::S])),
             th2_tensor: b.jackknife(|m| 0.5 * libm::atan2(m[q::S], m[q::C])),
             s2_mean: b.mean(q::S2),
-            s2_std: libm::sqrt(if s2_var > 0.0 { s2_var } else { 0.0 }),
+            s2_std: crate::lanes::sqrt(if s2_var > 0.0 { s2_var } else { 0.0 }),
             omega: b.mean(q::OMEGA),
             rotation: b.mean(q::ROTATION),
             pressure: b.mean(q::PRESSURE),
@@ -464,7 +464,7 @@ mod tests {
             b.push([libm::sin(k as f64 * 0.01)]);
         }
         // Above the 2 / sqrt(blocks) threshold at which the run summary warns.
-        let threshold = 2.0 / libm::sqrt(b.complete_blocks() as f64);
+        let threshold = 2.0 / crate::lanes::sqrt(b.complete_blocks() as f64);
         assert!(
             b.lag1_autocorrelation(0) > threshold,
             "{}",

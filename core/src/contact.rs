@@ -81,7 +81,7 @@ impl Touch {
     /// The contact: the second stage of [`Spherocylinder::contact`].
     #[inline(always)]
     pub fn contact(&self) -> Contact {
-        let (r, d, arm_i) = (libm::sqrt(self.r2), self.d, self.arm_i);
+        let (r, d, arm_i) = (crate::lanes::sqrt(self.r2), self.d, self.arm_i);
         if r <= CROSSING_FRACTION * d {
             return Contact {
                 force: DVec2::ZERO,
@@ -243,7 +243,7 @@ impl PairKernel for Disk {
     fn listed(&self, dr: DVec2, _ui: DVec2, _uj: DVec2, di: f64, dj: f64) -> Contact {
         let d = 0.5 * (di + dj);
         let r2 = dr.dot(dr);
-        let r = libm::sqrt(r2);
+        let r = crate::lanes::sqrt(r2);
         let k = push(r, d);
         let k = if r2 < d * d && r > CROSSING_FRACTION * d {
             -k

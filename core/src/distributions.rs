@@ -178,7 +178,7 @@ pub fn surface_fraction_below(alpha: f64, theta: f64) -> f64 {
             // On the cap: the ray at angle t meets the circle of radius r about (a, 0) at
             // distance s = a cos t + sqrt(r^2 - a^2 sin^2 t); the cap angle is phi.
             let (st, ct) = (libm::sin(t), libm::cos(t));
-            let s = a * ct + libm::sqrt(r * r - a * a * st * st);
+            let s = a * ct + crate::lanes::sqrt(r * r - a * a * st * st);
             r * libm::atan2(s * st, s * ct - a)
         } else {
             // On the flat side at height r: x = r cot t.

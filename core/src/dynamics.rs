@@ -54,7 +54,7 @@ impl HostFlow {
             self.gxy
         } else {
             let e = self.gxy + self.gyx;
-            libm::sqrt(4.0 * self.gxx * self.gxx + e * e)
+            crate::lanes::sqrt(4.0 * self.gxx * self.gxx + e * e)
         }
     }
 

@@ -61,7 +61,7 @@ impl PairObserver for Recorder<'_> {
             self.overflow += 1;
             return;
         }
-        let s = libm::sqrt(crate::K_E) / c.d / f;
+        let s = crate::lanes::sqrt(crate::K_E) / c.d / f;
         let (nx, ny) = (s * c.force.x, s * c.force.y);
         // Affine relative displacement of i against the image of j over the step: dt G (r_i - r_j).
         let (ax, ay) = self.flow.velocity(-dr.x, -dr.y);
@@ -240,7 +240,7 @@ impl System<'_> {
         Err(Error::LinearSolve {
             step,
             iterations: MAX_ITERATIONS,
-            residual: libm::sqrt(rz / bb),
+            residual: crate::lanes::sqrt(rz / bb),
         })
     }
 }

@@ -59,7 +59,7 @@ pub fn box_length(phi: f64, alpha: f64, diameters: &[f64]) -> Result<f64, Error>
     for &d in diameters {
         area += shape::area_factor(alpha) * d * d;
     }
-    Ok(libm::sqrt(area / phi))
+    Ok(crate::lanes::sqrt(area / phi))
 }
 
 /// A uniform number in [0, 1) with 53 random bits.
@@ -76,7 +76,7 @@ pub fn unit_vector<R: Rng>(rng: &mut R) -> (f64, f64) {
         let r2 = a * a + b * b;
         // The lower bound keeps the normalisation accurate; it removes no direction.
         if r2 <= 1.0 && r2 > 1e-4 {
-            let r = libm::sqrt(r2);
+            let r = crate::lanes::sqrt(r2);
             return (a / r, b / r);
         }
     }

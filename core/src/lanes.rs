@@ -102,6 +102,15 @@ mod imp {
         }
     }
 
+    /// The square root of one f64 through the SSE2 intrinsic rather than libm's inline
+    /// assembly: in the step's AVX2 copy the compiler encodes it as `vsqrtsd`, while the
+    /// assembly stays a legacy-encoded `sqrtsd`, which after 256-bit instructions made the
+    /// observed disk step 2.5 times slower (N = 16384, the first 2000 steps from the start).
+    #[inline(always)]
+    pub fn sqrt(x: f64) -> f64 {
+        unsafe { _mm_cvtsd_f64(_mm_sqrt_pd(_mm_set_sd(x))) }
+    }
+
     /// A lane mask (all bits set where the comparison holds).
     #[derive(Clone, Copy)]
     pub struct M2(__m128d);
@@ -197,6 +206,12 @@ mod imp {
         pub fn select(m: M2, a: F2, b: F2) -> F2 {
             F2(unsafe { vbslq_f64(m.0, a.0, b.0) })
         }
+    }
+
+    /// The square root of one f64 (libm's, the hardware instruction).
+    #[inline(always)]
+    pub fn sqrt(x: f64) -> f64 {
+        libm::sqrt(x)
     }
 
     /// A lane mask (all bits set where the comparison holds).
@@ -299,6 +314,12 @@ mod imp {
         }
     }
 
+    /// The square root of one f64 (libm's).
+    #[inline(always)]
+    pub fn sqrt(x: f64) -> f64 {
+        libm::sqrt(x)
+    }
+
     /// A lane mask.
     #[derive(Clone, Copy)]
     pub struct M2(bool, bool);
@@ -315,6 +336,9 @@ mod imp {
     }
 }
 
+/// The correctly rounded square root of one f64 (the scalar code's: use it, not `libm::sqrt`,
+/// in anything the step's AVX2 copy runs).
+pub use imp::sqrt;
 pub use imp::{F2, M2};
 
 macro_rules! binary {
@@ -346,6 +370,32 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_scalar_square_root_is_libms() {
+        // Every binade from the subnormals up, and ulps around squares; also the special values.
+        let mut x = f64::from_bits(1);
+        while x < f64::MAX / 4.0 {
+            for v in [x, x * 1.37, x * 3.99] {
+                assert_eq!(sqrt(v).to_bits(), libm::sqrt(v).to_bits(), "sqrt({v:e})");
+            }
+            x *= 4.0;
+        }
+        for k in 1..2000u64 {
+            let sq = (k * k) as f64;
+            for v in [
+                sq,
+                f64::from_bits(sq.to_bits() + 1),
+                f64::from_bits(sq.to_bits() - 1),
+            ] {
+                assert_eq!(sqrt(v).to_bits(), libm::sqrt(v).to_bits(), "sqrt({v:e})");
+            }
+        }
+        for v in [0.0, -0.0, f64::INFINITY, f64::MAX, f64::MIN_POSITIVE] {
+            assert_eq!(sqrt(v).to_bits(), libm::sqrt(v).to_bits(), "sqrt({v:e})");
+        }
+        assert!(sqrt(-1.0).is_nan() && sqrt(f64::NAN).is_nan());
+    }
+
+    #[test]
     #[allow(clippy::neg_cmp_op_on_partial_ord)] // the NaN lanes are the point
     fn lanes_are_the_scalar_operations() {
         let vals = [
@@ -373,6 +423,9 @@ mod tests {
                 same(x / y, (a / b, b / a));
                 if a >= 0.0 && b >= 0.0 {
                     same(x.sqrt(), (libm::sqrt(a), libm::sqrt(b)));
+                }
+                if a >= 0.0 {
+                    assert_eq!(sqrt(a).to_bits(), libm::sqrt(a).to_bits(), "sqrt({a})");
                 }
                 same(-x, (-a, -b));
                 same(x.abs(), (libm::fabs(a), libm::fabs(b)));

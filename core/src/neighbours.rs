@@ -412,8 +412,8 @@ impl<'a> NeighbourList<'a> {
                 (dx, dy, ux0[i] + dg * uy0[i], uy0[i])
             };
             let (ex, ey) = (ux[i] - ax, uy[i] - ay);
-            let m = libm::sqrt(dx * dx + dy * dy)
-                + sp.half_alpha * dia[i] * libm::sqrt(ex * ex + ey * ey);
+            let m = crate::lanes::sqrt(dx * dx + dy * dy)
+                + sp.half_alpha * dia[i] * crate::lanes::sqrt(ex * ex + ey * ey);
             if m > most {
                 most = m;
             }
@@ -438,14 +438,14 @@ impl<'a> NeighbourList<'a> {
     /// Records an exact check that kept the list (its largest squared deviation `m2`): the
     /// caller's `bound` and `turn` of [`NeighbourList::quick_answer`] then count from here.
     pub fn kept(&mut self, bx: &LeesEdwards, strain: f64, m2: f64) {
-        self.check_m = libm::sqrt(m2);
+        self.check_m = crate::lanes::sqrt(m2);
         self.check_strain = strain;
         (self.check_lx, self.check_ly) = (bx.lx, bx.ly);
     }
 
     /// The exact check's answer from the largest squared deviation of all particles.
     pub fn answer(&self, bx: &LeesEdwards, strain: f64, m2: f64) -> bool {
-        let m = libm::sqrt(m2);
+        let m = crate::lanes::sqrt(m2);
         let skin = self.settings.skin;
         let (reach, _) = self.contact_range();
         // The comparisons are false for NaN displacements; those are caught by the stability
@@ -798,7 +798,7 @@ mod tests {
         use crate::parallel::Serial;
         use crate::state::ColumnsMut;
         let n = N;
-        let l = libm::sqrt(n as f64 * 0.25 * core::f64::consts::PI * 1.48 / 0.8);
+        let l = crate::lanes::sqrt(n as f64 * 0.25 * core::f64::consts::PI * 1.48 / 0.8);
         let mut arena = [0.0; 6 * N];
         let cols = ColumnsMut::split(&mut arena, n).unwrap();
         let mut next = uniform(7);
@@ -869,7 +869,7 @@ mod tests {
     fn random_rods(arena: &mut [f64; 6 * M]) -> f64 {
         use crate::state::ColumnsMut;
         let area = M as f64 * (0.25 * core::f64::consts::PI + ALPHA) * 1.48;
-        let l = libm::sqrt(area / 0.7);
+        let l = crate::lanes::sqrt(area / 0.7);
         let cols = ColumnsMut::split(arena, M).unwrap();
         let mut next = uniform(11);
         for i in 0..M {

@@ -95,7 +95,7 @@ impl Nematic {
 
     /// S2 = |(c, s)|.
     pub fn order(&self) -> f64 {
-        libm::sqrt(self.c * self.c + self.s * self.s)
+        crate::lanes::sqrt(self.c * self.c + self.s * self.s)
     }
 
     /// Director angle th2 = atan2(s, c) / 2, in (-pi/2, pi/2].
@@ -142,7 +142,7 @@ impl Sample {
         let p = &self.pressure_tensor;
         let a = 0.5 * (p[0] - p[3]);
         let b = 0.5 * (p[1] + p[2]);
-        libm::sqrt(a * a + b * b)
+        crate::lanes::sqrt(a * a + b * b)
     }
     /// mu = sigma / p (NaN when p = 0).
     pub fn mu(&self) -> f64 {

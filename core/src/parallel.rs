@@ -649,16 +649,21 @@ pub fn for_chunks<F: Fn(&mut Chunk<'_>) + Sync>(
         // Capacity MAX_WORKERS holds the at most MAX_WORKERS tasks.
         let _ = tasks.push(Task::Update(chunk));
     }
-    let run = |t: &mut Task<'_>| {
-        if let Task::Update(c) = t {
-            f(c)
-        }
-    };
     match exec {
-        Some(e) if workers > 1 => e.run(&mut tasks, &run),
+        Some(e) if workers > 1 => e.run(&mut tasks, &|t: &mut Task<'_>| {
+            if let Task::Update(c) = t {
+                f(c)
+            }
+        }),
         // Called here, not through an executor, `f` is compiled into the caller (with its
         // instruction set).
-        _ => tasks.iter_mut().for_each(run),
+        _ => {
+            for t in tasks.iter_mut() {
+                if let Task::Update(c) = t {
+                    f(c)
+                }
+            }
+        }
     }
 }
 

@@ -34,7 +34,7 @@ pub fn rotation_factors(phi: f64) -> (f64, f64) {
 pub fn apply_rotation(ux: f64, uy: f64, c: f64, s: f64) -> (f64, f64) {
     let rx = c * ux - s * uy;
     let ry = s * ux + c * uy;
-    let inv = 1.0 / libm::sqrt(rx * rx + ry * ry);
+    let inv = 1.0 / crate::lanes::sqrt(rx * rx + ry * ry);
     (rx * inv, ry * inv)
 }
 

@@ -833,7 +833,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let (target, target_y) = (self.header.lx, self.header.ly);
         let aspect = target_y / target;
         let min_cell = self.list.min_cell();
-        let l0 = target / libm::sqrt(fraction);
+        let l0 = target / crate::lanes::sqrt(fraction);
         // Cells no smaller than the target box would have: the lent cell capacity holds.
         self.list.set_min_cell(self.list.range() * l0 / target);
         // Spines keep a margin: nearly crossed spines could be pushed through each other by the
@@ -1131,7 +1131,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         let exact = self
             .list
             .largest_deviation2(&cols, &bx, strain, 0..self.n());
-        Some((quick, libm::sqrt(exact)))
+        Some((quick, crate::lanes::sqrt(exact)))
     }
 
     /// Elastic forces and torques at the current columns, accumulated into vx, vy, w.
@@ -1310,7 +1310,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         }
         // The stability guard: no stage of a step may move a particle by more than the skin
         // relative to the host flow (a stage moves it by at most dt times this velocity).
-        let speed = libm::sqrt(speed2);
+        let speed = crate::lanes::sqrt(speed2);
         if speed > self.stage_speed {
             self.stage_speed = speed;
         }
@@ -1791,7 +1791,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 (fastest, d2max) = (i, d2);
             }
         }
-        let displacement = libm::sqrt(d2max);
+        let displacement = crate::lanes::sqrt(d2max);
         if displacement > self.max_step_displacement {
             return Err(Error::Unstable {
                 step: self.header.step,

@@ -139,7 +139,7 @@ mod tests {
     fn dist(dr: DVec2, ui: DVec2, hi: f64, uj: DVec2, hj: f64) -> f64 {
         let c = spine_closest_points(dr, ui, hi, uj, hj);
         let w = closest_separation(dr, ui, uj, c);
-        libm::sqrt(w.dot(w))
+        crate::lanes::sqrt(w.dot(w))
     }
 
     /// Brute force: minimum over a fine grid on both segments plus exact point-segment distances
@@ -148,7 +148,7 @@ mod tests {
         let point_seg = |p: DVec2, c: DVec2, u: DVec2, h: f64| {
             let t = clamp((p - c).dot(u), h);
             let w = p - (c + u * t);
-            libm::sqrt(w.dot(w))
+            crate::lanes::sqrt(w.dot(w))
         };
         let mut m = f64::INFINITY;
         for &s in &[-hi, hi] {
