@@ -39,6 +39,9 @@ pub type TooClose = (usize, usize, f64);
 
 /// What the pair loop reads: the state's columns and the half list's rows. With `AVX2`, the
 /// functions it keeps out of line are compiled for AVX2 (see [`crate::sim::Sim::use_avx2`]).
+/// Not exhaustive, so that pair loops are made only in this crate, where one with `AVX2` is
+/// made only below `Sim::advance_avx2`: its AVX2 code then runs on a processor checked for it.
+#[non_exhaustive]
 pub struct PairLoop<'c, K: PairKernel, const AVX2: bool = false> {
     pub kernel: K,
     pub bx: LeesEdwards,
@@ -268,11 +271,12 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     /// The contacts of a batch of touching pairs, shown to `f` in order, stopping at a pair
     /// closer than the overlap limit.
     ///
-    /// Never inlined: the staged loop calls it at two places (a full batch, the rest), and
-    /// inlined there twice the compiler kept `f` (the force sums) as a call of its own per
-    /// contact, with the contact passed through memory. As one function per batch `f` is
-    /// inlined into it: 4% fewer instructions in the alpha = 1 bench scene (cachegrind; the
-    /// timings in README, Performance).
+    /// The batch runs in a function of its own, never inlined (`show_staged_base`, or its AVX2
+    /// twin): the staged loop calls it at two places (a full batch, the rest), and inlined there
+    /// twice the compiler kept `f` (the force sums) as a call of its own per contact, with the
+    /// contact passed through memory. As one function per batch `f` is inlined into it: 4%
+    /// fewer instructions in the alpha = 1 bench scene (cachegrind; the timings in README,
+    /// Performance).
     #[inline(always)]
     #[allow(unsafe_code)]
     fn show_staged<F: FnMut(usize, usize, &Contact)>(
