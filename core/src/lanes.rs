@@ -105,7 +105,8 @@ mod imp {
     /// The square root of one f64 through the SSE2 intrinsic rather than libm's inline
     /// assembly: in the step's AVX2 copy the compiler encodes it as `vsqrtsd`, while the
     /// assembly stays a legacy-encoded `sqrtsd`, which after 256-bit instructions made the
-    /// observed disk step 2.5 times slower (N = 16384, the first 2000 steps from the start).
+    /// observed disk steps 1.3 times slower than the build without the AVX2 copy (111 against
+    /// 86 ns per particle-step, N = 16384, the first 2000 steps from the start).
     #[inline(always)]
     pub fn sqrt(x: f64) -> f64 {
         unsafe { _mm_cvtsd_f64(_mm_sqrt_pd(_mm_set_sd(x))) }
