@@ -22,6 +22,7 @@ fn run(dir: &std::path::Path, flow: &str) -> std::path::PathBuf {
             progress: false,
             threads: Default::default(),
             isa: Default::default(),
+            pair_loop: Default::default(),
         },
     )
     .unwrap();

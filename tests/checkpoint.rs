@@ -39,6 +39,7 @@ fn opts(out: &Path) -> RunOptions {
         progress: false,
         threads: Default::default(),
         isa: Default::default(),
+        pair_loop: Default::default(),
     }
 }
 

@@ -32,6 +32,7 @@ fn opts(out: &std::path::Path) -> RunOptions {
         progress: false,
         threads: Default::default(),
         isa: Default::default(),
+        pair_loop: Default::default(),
     }
 }
 

@@ -1,11 +1,13 @@
 //! Golden hashes (fixtures/golden/hashes.toml) match on the host in debug (opt-level 0) and
-//! release builds and in this test's own build (with the step's baseline and AVX2 copies); and
+//! release builds and in this test's own build (with the step's baseline and AVX2 copies, and the
+//! rods' force loop chosen by time or fixed to either loop); and
 //! the check is not vacuous: a one-ulp change of one coordinate of the initial state makes every
 //! recorded hash differ, and the check says so.
 
 use std::process::Command;
 
 use shearsim::isa::Isa;
+use shearsim::pairloop::PairLoop;
 use shearsim_tests::{shearsim_bin, workspace};
 
 fn golden() -> std::path::PathBuf {
@@ -20,13 +22,20 @@ fn golden_hashes_match_in_this_build() {
         eprintln!("SKIPPED: the AVX2 copy of the step: this processor does not run AVX2");
     }
     let mut rows = Vec::new();
-    for isa in [Isa::Baseline, best] {
-        rows = shearsim::golden::check(&golden(), None, isa).unwrap();
+    // Under auto, and with each of the rods' force loops fixed (shearsim::pairloop).
+    let speeds = [
+        (Isa::Baseline, PairLoop::default()),
+        (best, PairLoop::default()),
+        (best, PairLoop::Lanes),
+        (best, PairLoop::Branches),
+    ];
+    for (isa, pair_loop) in speeds {
+        rows = shearsim::golden::check(&golden(), None, (isa, pair_loop)).unwrap();
         assert!(rows.len() >= 7 * 4, "every fixture scene at four steps");
         for r in &rows {
             assert!(
                 r.identical(),
-                "{isa}: {} at step {}: {} (golden {})",
+                "{isa}, {pair_loop}: {} at step {}: {} (golden {})",
                 r.scene,
                 r.step,
                 r.got,
@@ -68,7 +77,8 @@ fn golden_hashes_match_in_debug_and_release_binaries() {
 
 #[test]
 fn a_one_ulp_perturbation_is_reported() {
-    let rows = shearsim::golden::check(&golden(), Some(0), Isa::best()).unwrap();
+    let rows =
+        shearsim::golden::check(&golden(), Some(0), (Isa::best(), PairLoop::default())).unwrap();
     assert!(
         rows.iter().all(|r| !r.identical()),
         "every hash changes with one ulp of x[0]"

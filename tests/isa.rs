@@ -4,6 +4,7 @@
 
 use shearsim::engine::{with_engine, Buffers, Start};
 use shearsim::isa::Isa;
+use shearsim::pairloop::PairLoop;
 use shearsim::scene::Scene;
 use shearsim::threads::Threads;
 use shearsim_tests::run_quarters;
@@ -20,6 +21,12 @@ fn scene(n: usize, alpha: f64, flow: &str, integrator: &str) -> Scene {
 fn run(s: &Scene, isa: Isa, threads: usize) -> (u64, u64, Vec<f64>) {
     let mut bufs = Buffers::for_scene(s).unwrap();
     bufs.set_isa(isa);
+    // Rods: the staged loop below N = 2000, the lane loop above (not auto, which picks by time).
+    bufs.set_pair_loop(if s.particles.n < 2000 {
+        PairLoop::Branches
+    } else {
+        PairLoop::Lanes
+    });
     bufs.set_threads(Threads::new(threads).unwrap());
     let runs_avx2 = with_engine(s, &mut bufs, Start::Fresh, |e| e.runs_avx2()).unwrap();
     assert_eq!(runs_avx2, isa.avx2(), "the step runs the copy asked for");
@@ -49,7 +56,7 @@ fn the_avx2_step_gives_the_baseline_bits() {
         (1500, 0.5, "simple_shear", "bs23"),
         (600, 1.0, "simple_shear", "implicit"),
         (1500, 0.5, "pure_shear", "heun"),
-        // Rods in lanes (N >= 2048).
+        // Rods in lanes.
         (2500, 1.0, "simple_shear", "euler"),
         (2500, 0.001, "simple_shear", "heun"),
     ];

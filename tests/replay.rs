@@ -45,6 +45,7 @@ fn recorded(dir: &Path, seed: u64) -> std::path::PathBuf {
             progress: false,
             threads: Default::default(),
             isa: Default::default(),
+            pair_loop: Default::default(),
         },
     )
     .unwrap();
@@ -240,6 +241,7 @@ fn dump_writes_the_state_at_a_step_as_a_resumable_checkpoint_and_csv() {
             progress: false,
             threads: Default::default(),
             isa: Default::default(),
+            pair_loop: Default::default(),
         },
     )
     .unwrap();

@@ -141,6 +141,65 @@ fn contacts2(fx: F2, fy: F2, ti: F2, tj: F2, r: F2, d: F2, ax: F2, ay: F2) -> [C
     [lane(0), lane(1)]
 }
 
+/// Two listed pairs before their forces, one per lane: the lane form of [`Touch`] (the
+/// separation w of the closest points, its square, d and both arms), the first stage of
+/// [`PairKernel::listed2`] for a kernel in [`PairKernel::LANES`].
+#[derive(Clone, Copy)]
+pub struct LaneTouch {
+    pub wx: F2,
+    pub wy: F2,
+    pub r2: F2,
+    pub d: F2,
+    pub ax: F2,
+    pub ay: F2,
+    pub ajx: F2,
+    pub ajy: F2,
+}
+
+impl LaneTouch {
+    /// Two pairs that do not touch (r = infinity, d = 1; also a batch's unused places).
+    #[inline(always)]
+    pub fn apart() -> LaneTouch {
+        let z = F2::splat(0.0);
+        LaneTouch {
+            wx: z,
+            wy: z,
+            r2: F2::splat(f64::INFINITY),
+            d: F2::splat(1.0),
+            ax: z,
+            ay: z,
+            ajx: z,
+            ajy: z,
+        }
+    }
+
+    /// The two contacts: the second stage, with every test a lane mask (zero force and
+    /// torques, r = infinity, where the pair does not touch).
+    #[inline(always)]
+    pub fn contacts(&self) -> [Contact; 2] {
+        let (wx, wy, d) = (self.wx, self.wy, self.d);
+        let touching = self.r2.ge(d * d).complement();
+        let r = self.r2.sqrt();
+        let pushes = touching.and(r.le(F2::splat(CROSSING_FRACTION) * d).complement());
+        let k = push2(r, d);
+        let zero = F2::splat(0.0);
+        let (fx, fy) = (wx * k, wy * k);
+        let torque_i = self.ax * fy - self.ay * fx;
+        let torque_j = self.ajy * fx - self.ajx * fy;
+        let keep = |v: F2| F2::select(pushes, v, zero);
+        contacts2(
+            keep(fx),
+            keep(fy),
+            keep(torque_i),
+            keep(torque_j),
+            F2::select(touching, r, F2::splat(f64::INFINITY)),
+            d,
+            self.ax,
+            self.ay,
+        )
+    }
+}
+
 /// [`push`] in two lanes.
 #[inline(always)]
 fn push2(r: F2, d: F2) -> F2 {
@@ -171,6 +230,16 @@ pub trait PairKernel: Copy + Sync {
     /// [`PairKernel::listed2`], every test a lane mask. A choice of speed made per scene (the
     /// kernel type), so a scene without lanes compiles no lane code into its loop.
     const LANES: bool = false;
+    /// For a kernel that is both [`PairKernel::LANES`] and [`PairKernel::STAGED`]: whether the
+    /// lane loop runs now (else the staged loop). Only a choice of speed, made at run time by
+    /// timing both ([`PairKernel::use_lanes`]).
+    #[inline(always)]
+    fn in_lanes_now(&self) -> bool {
+        Self::LANES
+    }
+    /// Chooses the lane loop (true) or the staged loop for a kernel that has both; a kernel with
+    /// one loop keeps it. The same bits either way.
+    fn use_lanes(&mut self, _on: bool) {}
     /// Whether the lane loop first leaves out the listed pairs whose centres are beyond
     /// [`PairKernel::reach`] (where [`PairKernel::listed2`] gives zero force), without a branch,
     /// and evaluates only the others in lanes: worth it where the list holds many such pairs.
@@ -192,20 +261,20 @@ pub trait PairKernel: Copy + Sync {
     fn touch(&self, _dr: DVec2, _ui: DVec2, _uj: DVec2, _di: f64, _dj: f64) -> Option<Touch> {
         None
     }
+    /// The first stage of [`PairKernel::listed2`] for a kernel that is [`PairKernel::LANES`]:
+    /// the closest points of two listed pairs, one per lane ([`LaneTouch::contacts`] is the
+    /// second stage). Pairs that do not touch where the kernel does not evaluate in lanes.
+    #[inline(always)]
+    fn touch2(&self, _p: &PairLanes) -> LaneTouch {
+        LaneTouch::apart()
+    }
     /// Two listed pairs, one per lane: for each, the contact of [`PairKernel::contact`] with the
-    /// same bits where that gives one, and zero force and torques with r >= d where it does not.
+    /// same bits where that gives one, and zero force and torques with r >= d where it does not
+    /// (both stages of a lane evaluation at once; the lane loop runs them as two passes over its
+    /// batch).
     #[inline(always)]
     fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
-        let one = |k: usize| {
-            let lane = |v: F2| if k == 0 { v.lanes().0 } else { v.lanes().1 };
-            let (dr, ui, uj) = (
-                DVec2::new(lane(p.dx), lane(p.dy)),
-                DVec2::new(lane(p.uix), lane(p.uiy)),
-                DVec2::new(lane(p.ujx), lane(p.ujy)),
-            );
-            self.listed(dr, ui, uj, lane(p.di), lane(p.dj))
-        };
-        [one(0), one(1)]
+        self.touch2(p).contacts()
     }
 }
 
@@ -284,34 +353,60 @@ impl Spherocylinder {
         }
     }
 
-    /// The same rods with the pair loop in lanes. The lanes compute every listed pair's contact
-    /// and choose away what does not touch, where the branches skip the contact of a pair that
-    /// is apart: where the branch predictor learns a step's outcomes (which repeat from step to
-    /// step, up to about 1000 particles) the branches are faster, beyond it the lanes (README,
-    /// Performance). With `sift` the pairs whose centres are beyond the reach, (alpha/2 + 1/2)
+    /// The same rods with the pair loop in lanes, and the staged loop to switch to
+    /// ([`PairKernel::use_lanes`]). The lanes compute every listed pair's contact and choose
+    /// away what does not touch, where the branches skip the contact of a pair that is apart:
+    /// where the branch predictor learns a step's outcomes (which repeat from step to step in
+    /// small systems) the branches are faster, beyond it the lanes, and how far that reaches
+    /// depends on the processor, so the shell times both (README, Performance). With `sift` the pairs whose centres are beyond the reach, (alpha/2 + 1/2)
     /// (di + dj), are left out first ([`PairKernel::sifts`]): for a list by centres, whose skin
     /// holds a quarter of its pairs there at alpha = 0.001, not for a list by spines, where that
     /// costs more than it saves.
     pub fn in_lanes(self, sift: bool) -> SpherocylinderLanes {
-        SpherocylinderLanes { rods: self, sift }
+        SpherocylinderLanes {
+            rods: self,
+            sift,
+            lanes: true,
+        }
     }
 }
 
 /// [`Spherocylinder`] whose loops that only add forces evaluate two listed pairs at a time
-/// without branches ([`PairKernel::LANES`]). A type of its own, not a parameter of
-/// `Spherocylinder`: a generic kernel is compiled in the crate that uses it, and that changed
-/// how the branchy rods' force loop was compiled (the paper's Heun at N = 1024 took 88 ns per
-/// particle-step instead of 76).
+/// without branches ([`PairKernel::LANES`]) or, chosen at run time ([`PairKernel::use_lanes`]),
+/// staged with branches as `Spherocylinder`'s ([`PairKernel::STAGED`]). A type of its own, not
+/// a const parameter of `Spherocylinder`: a generic kernel is compiled in the crate that uses
+/// it, and that changed how the branchy rods' force loop was compiled (the paper's Heun at
+/// N = 1024 took 88 ns per particle-step instead of 76). The run-time flag did not: the staged
+/// loop of this type and of `Spherocylinder` took 120.6 and 125.2 ns (alpha = 0.001), 125.7 and
+/// 143.5 (alpha = 1), 249.1 and 241.8 (Heun) at N = 1024 on the AMD EPYC 7001 (two alternated
+/// bench processes each).
 #[derive(Clone, Copy, Debug)]
 pub struct SpherocylinderLanes {
     pub rods: Spherocylinder,
     /// [`PairKernel::sifts`].
     pub sift: bool,
+    /// [`PairKernel::in_lanes_now`]: the lane loop, or the staged loop of [`Spherocylinder`].
+    pub lanes: bool,
 }
 
 impl PairKernel for SpherocylinderLanes {
     const TORQUES: bool = true;
     const LANES: bool = true;
+    const STAGED: bool = true;
+
+    #[inline(always)]
+    fn in_lanes_now(&self) -> bool {
+        self.lanes
+    }
+
+    fn use_lanes(&mut self, on: bool) {
+        self.lanes = on;
+    }
+
+    #[inline(always)]
+    fn touch(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Option<Touch> {
+        self.rods.touch(dr, ui, uj, di, dj)
+    }
 
     #[inline(always)]
     fn sifts(&self) -> Option<f64> {
@@ -328,11 +423,12 @@ impl PairKernel for SpherocylinderLanes {
         self.rods.contact(dr, ui, uj, di, dj)
     }
 
-    /// [`Spherocylinder::contact`] of two pairs with every test a lane mask: the closest points
-    /// and the contact are computed for every listed pair, and what the branches would skip is
-    /// chosen away. The same operations in the same order as the scalar kernel, lane by lane.
+    /// The first stage of [`Spherocylinder::contact`] of two pairs with every test a lane mask:
+    /// the closest points are computed for every listed pair, and [`LaneTouch::contacts`]
+    /// chooses away what the branches would skip. The same operations as the scalar kernel,
+    /// lane by lane.
     #[inline(always)]
-    fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
+    fn touch2(&self, p: &PairLanes) -> LaneTouch {
         let d = F2::splat(0.5) * (p.di + p.dj);
         let half_alpha = F2::splat(self.rods.half_alpha);
         let (hi, hj) = (half_alpha * p.di, half_alpha * p.dj);
@@ -340,28 +436,16 @@ impl PairKernel for SpherocylinderLanes {
         let (s, t) = spine_closest_points2(dx, dy, p.uix, p.uiy, hi, p.ujx, p.ujy, hj);
         let wx = p.uix * s - dx - p.ujx * t;
         let wy = p.uiy * s - dy - p.ujy * t;
-        let r2 = wx * wx + wy * wy;
-        let touching = r2.ge(d * d).complement();
-        let r = r2.sqrt();
-        let (ax, ay) = (p.uix * s, p.uiy * s);
-        let pushes = touching.and(r.le(F2::splat(CROSSING_FRACTION) * d).complement());
-        let k = push2(r, d);
-        let zero = F2::splat(0.0);
-        let (fx, fy) = (wx * k, wy * k);
-        let torque_i = ax * fy - ay * fx;
-        let (ajx, ajy) = (p.ujx * t, p.ujy * t);
-        let torque_j = ajy * fx - ajx * fy;
-        let keep = |v: F2| F2::select(pushes, v, zero);
-        contacts2(
-            keep(fx),
-            keep(fy),
-            keep(torque_i),
-            keep(torque_j),
-            F2::select(touching, r, F2::splat(f64::INFINITY)),
+        LaneTouch {
+            wx,
+            wy,
+            r2: wx * wx + wy * wy,
             d,
-            ax,
-            ay,
-        )
+            ax: p.uix * s,
+            ay: p.uiy * s,
+            ajx: p.ujx * t,
+            ajy: p.ujy * t,
+        }
     }
 }
 

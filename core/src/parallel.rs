@@ -25,7 +25,7 @@ use core::ops::Range;
 
 use glam::DVec2;
 
-use crate::contact::{Contact, PairKernel, PairLanes, Touch};
+use crate::contact::{Contact, LaneTouch, PairKernel, PairLanes, Touch};
 use crate::dynamics::{HostFlow, HostRotation};
 use crate::lanes::F2;
 use crate::lees_edwards::LeesEdwards;
@@ -80,7 +80,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         want: W,
         mut f: F,
     ) -> Result<(), TooClose> {
-        if K::LANES {
+        if K::LANES && self.kernel.in_lanes_now() {
             return self.for_rows_in_lanes(rows, want, f);
         }
         if K::STAGED {
@@ -157,14 +157,15 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         Ok(())
     }
 
-    /// [`PairLoop::add_forces`] for a kernel in [`PairKernel::LANES`]: the listed pairs two at a
-    /// time in lanes. With [`PairKernel::sifts`] the entries go through a cheap test first, without
-    /// a branch: the pairs whose centres are within the reach are written to a short batch
-    /// (every entry is written, the count grows by the test's outcome), and the batch is
-    /// evaluated in lanes. The pairs left out are beyond the reach, where the kernel gives zero
-    /// force, and adding zero changes no sum (the sums start at +0). Either way the pairs are
-    /// shown to `f` in list order, so the sums come out as in the scalar loop. A function of its
-    /// own, so that the scalar loop of the other kernels compiles as it did without it.
+    /// [`PairLoop::add_forces`] for a kernel in [`PairKernel::LANES`]: the listed pairs go into
+    /// a short batch without a branch (every entry is written, the count grows by whether it is
+    /// wanted), and the batch is evaluated two pairs at a time in lanes ([`PairLoop::show_batch`]).
+    /// With [`PairKernel::sifts`] an entry also goes through a cheap test first: only the pairs
+    /// whose centres are within the reach count. The pairs left out are beyond the reach, where
+    /// the kernel gives zero force, and adding zero changes no sum (the sums start at +0). The
+    /// pairs are shown to `f` in list order, so the sums come out as in the scalar loop. A
+    /// function of its own, so that the scalar loop of the other kernels compiles as it did
+    /// without it.
     #[inline(always)]
     fn for_rows_in_lanes<W: Fn(usize) -> bool, F: FnMut(usize, usize, &Contact)>(
         &self,
@@ -184,28 +185,24 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                 dy,
             }
         };
+        let mut batch = [Candidate::default(); BATCH];
+        let mut touches = [LaneTouch::apart(); BATCH / 2];
+        let mut m = 0;
         let Some(per_sum) = self.kernel.sifts() else {
-            let mut held: Option<Candidate> = None;
             self.walk_entries(rows, |i, j| {
-                if want(j) {
-                    let b = candidate(i, j);
-                    match held.take() {
-                        None => held = Some(b),
-                        Some(a) => self.show_two(&mut f, &a, &b, true)?,
-                    }
+                batch[m] = candidate(i, j);
+                m += want(j) as usize;
+                if m == BATCH {
+                    self.show_batch(&mut f, &batch, &mut touches)?;
+                    m = 0;
                 }
                 Ok(())
             })?;
-            return match held {
-                Some(last) => self.show_two(&mut f, &last, &last, false),
-                None => Ok(()),
-            };
+            return self.show_batch(&mut f, &batch[..m], &mut touches);
         };
         // One multiplication per entry: the kernel's reach is (di + dj) times per_sum up to
         // its roundings, which the margin covers.
         let per_sum = per_sum * REACH_MARGIN;
-        let mut batch = [Candidate::default(); BATCH];
-        let mut m = 0;
         self.walk_entries(rows, |i, j| {
             let b = candidate(i, j);
             let reach = per_sum * (dia[i] + dia[j]);
@@ -214,12 +211,12 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             batch[m] = b;
             m += (!far & want(j)) as usize;
             if m == BATCH {
-                self.show_batch(&mut f, &batch)?;
+                self.show_batch(&mut f, &batch, &mut touches)?;
                 m = 0;
             }
             Ok(())
         })?;
-        self.show_batch(&mut f, &batch[..m])
+        self.show_batch(&mut f, &batch[..m], &mut touches)
     }
 
     /// [`PairLoop::add_forces`] for a kernel that is [`PairKernel::STAGED`]: the geometry of the
@@ -364,40 +361,50 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     }
 
     /// Evaluates the pairs of a batch two at a time in lanes and shows them to `f` in order,
-    /// stopping at a pair closer than the overlap limit.
+    /// stopping at a pair closer than the overlap limit. Two passes: the closest points of every
+    /// two pairs ([`PairKernel::touch2`], with its division) into `touches`, then their contacts
+    /// (square root, division) and `f`. In one pass per pair the processor held little more than
+    /// one pair's chain of division, clamps, square root and division at a time; split, a pass's
+    /// pairs are short and do not wait for each other (alpha = 0.001 in lanes 8-13% faster,
+    /// alpha = 1 5-8%, on the AMD EPYC 7001: README, Performance).
     #[inline(always)]
     fn show_batch<F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
         batch: &[Candidate],
+        touches: &mut [LaneTouch; BATCH / 2],
     ) -> Result<(), TooClose> {
-        let mut pairs = batch.chunks_exact(2);
-        for two in &mut pairs {
-            self.show_two(f, &two[0], &two[1], true)?;
+        for (two, t) in batch.chunks(2).zip(touches.iter_mut()) {
+            let (a, b) = (&two[0], two.last().expect("chunks are not empty"));
+            *t = self.kernel.touch2(&self.lanes(a, b));
         }
-        if let [last] = pairs.remainder() {
-            self.show_two(f, last, last, false)?;
+        for (two, t) in batch.chunks(2).zip(touches.iter()) {
+            let [ca, cb] = t.contacts();
+            let a = &two[0];
+            let (ai, aj) = (a.i as usize, a.j as usize);
+            if ca.r < self.min_fraction * ca.d {
+                return Err((ai, aj, ca.overlap()));
+            }
+            f(ai, aj, &ca);
+            if let [_, b] = two {
+                let (bi, bj) = (b.i as usize, b.j as usize);
+                if cb.r < self.min_fraction * cb.d {
+                    return Err((bi, bj, cb.overlap()));
+                }
+                f(bi, bj, &cb);
+            }
         }
         Ok(())
     }
 
-    /// Evaluates the pairs a and b in lanes and shows them to `f` in this order (only a unless
-    /// `both`), stopping at a pair closer than the overlap limit.
     #[inline(always)]
-    fn show_two<F: FnMut(usize, usize, &Contact)>(
-        &self,
-        f: &mut F,
-        a: &Candidate,
-        b: &Candidate,
-        both: bool,
-    ) -> Result<(), TooClose> {
+    fn lanes(&self, a: &Candidate, b: &Candidate) -> PairLanes {
         let c = &self.cols;
         let n = c.x.len();
         let (ux, uy, dia) = (&c.ux[..n], &c.uy[..n], &c.diameter[..n]);
         let (ai, aj, bi, bj) = (a.i as usize, a.j as usize, b.i as usize, b.j as usize);
-        // One check of the four indices for the twelve loads.
         assert!(ai < n && aj < n && bi < n && bj < n);
-        let lanes = PairLanes {
+        PairLanes {
             dx: F2::new(a.dx, b.dx),
             dy: F2::new(a.dy, b.dy),
             uix: F2::new(ux[ai], ux[bi]),
@@ -406,19 +413,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             ujy: F2::new(uy[aj], uy[bj]),
             di: F2::new(dia[ai], dia[bi]),
             dj: F2::new(dia[aj], dia[bj]),
-        };
-        let [ca, cb] = self.kernel.listed2(&lanes);
-        if ca.r < self.min_fraction * ca.d {
-            return Err((ai, aj, ca.overlap()));
         }
-        f(ai, aj, &ca);
-        if both {
-            if cb.r < self.min_fraction * cb.d {
-                return Err((bi, bj, cb.overlap()));
-            }
-            f(bi, bj, &cb);
-        }
-        Ok(())
     }
 }
 

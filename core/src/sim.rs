@@ -679,6 +679,23 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.avx2 = on;
     }
 
+    /// Whether the kernel has two force loops to choose from (lanes and staged,
+    /// [`PairKernel::use_lanes`]).
+    pub fn chooses_loop(&self) -> bool {
+        K::LANES && K::STAGED
+    }
+
+    /// Runs the force loops that only add forces in lanes (true) or staged, for a kernel with
+    /// both ([`Sim::chooses_loop`]); the same bits either way, so it can change at any step.
+    pub fn use_lanes(&mut self, on: bool) {
+        self.kernel.use_lanes(on);
+    }
+
+    /// Whether those loops run in lanes now ([`Sim::use_lanes`]).
+    pub fn runs_lanes(&self) -> bool {
+        K::LANES && self.kernel.in_lanes_now()
+    }
+
     /// Whether the steps run as code compiled for AVX2 ([`Sim::use_avx2`]).
     pub fn runs_avx2(&self) -> bool {
         self.avx2

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use crate::engine::{explain, with_engine, Buffers, Engine, Start};
 use crate::isa::Isa;
+use crate::pairloop::{LoopUse, PairLoop};
 use crate::scene::Scene;
 use crate::threads::Threads;
 
@@ -36,6 +37,9 @@ pub struct BenchRow {
     pub bytes_per_particle: f64,
     /// Neighbour list builds per 1000 timed steps.
     pub builds_per_kstep: f64,
+    /// The rods' force loop at the end of the rounds and the share of the timed steps in lanes
+    /// (`None` for a kernel with one loop).
+    pub pair_loop: Option<(String, f64)>,
 }
 
 /// A standard workload's scene; an N from the command line that no scene allows is an error
@@ -97,6 +101,10 @@ struct Timed {
     times: Vec<f64>,
     /// The engine's list builds before the first round, then the builds during the rounds.
     builds: u64,
+    /// The loop use before the first round, then the loop running at the end and the lanes'
+    /// share of the rounds' steps.
+    loops: Option<LoopUse>,
+    pair_loop: Option<(String, f64)>,
 }
 
 /// Times every workload of `ws`: each one's warm-up of `warmup` steps, then `repeats` rounds, a
@@ -104,10 +112,11 @@ struct Timed {
 /// whose speed swings over minutes, a slow stretch then falls on every row of that round rather
 /// than on all the repeats of one row, and the table's ratios (against the first row, and the
 /// thread speed-ups) are medians of the ratios within each round. `progress` hears each
-/// workload's warm-up and each round as they end. Every step is compiled for `isa`.
+/// workload's warm-up and each round as they end. Every step is compiled for `isa`, the rods'
+/// force loop is `pair_loop`.
 pub fn measure_all(
     ws: &[Workload],
-    isa: Isa,
+    (isa, pair_loop): (Isa, PairLoop),
     warmup: u64,
     seconds: f64,
     repeats: usize,
@@ -118,6 +127,7 @@ pub fn measure_all(
         let mut b = Buffers::for_scene(&w.scene).map_err(|e| explain(&e, &w.scene))?;
         b.set_threads(w.threads);
         b.set_isa(isa);
+        b.set_pair_loop(pair_loop);
         bufs.push(b);
     }
     let bytes: Vec<f64> = bufs.iter().map(|b| b.layout.bytes_per_particle()).collect();
@@ -135,6 +145,8 @@ pub fn measure_all(
                 steps: ((seconds / per_step).ceil() as u64).max(100),
                 times: Vec::with_capacity(repeats),
                 builds: e.list_builds(),
+                loops: e.pair_loop(),
+                pair_loop: None,
             });
             progress(&format!("{}, {} thread(s): warmed up", w.name, w.threads.0));
         }
@@ -150,6 +162,11 @@ pub fn measure_all(
         }
         for (e, r) in engines.iter().zip(&mut timed) {
             r.builds = e.list_builds() - r.builds;
+            if let (Some(before), Some(after)) = (&r.loops, e.pair_loop()) {
+                let lanes = after.lanes_steps - before.lanes_steps;
+                let all = lanes + after.branches_steps - before.branches_steps;
+                r.pair_loop = Some((after.running, lanes as f64 / all.max(1) as f64));
+            }
         }
         Ok(())
     })?;
@@ -172,6 +189,7 @@ pub fn measure_all(
                 rounds: t.times,
                 bytes_per_particle: bytes,
                 builds_per_kstep: t.builds as f64 * 1000.0 / timed_steps as f64,
+                pair_loop: t.pair_loop,
             }
         })
         .collect())
@@ -223,7 +241,7 @@ fn nest(
 /// the medians of the ratios within each round.
 pub fn table(rows: &[BenchRow], repeats: usize) -> String {
     let mut s = format!(
-        "| workload | N | threads | ns per particle-step (median of {repeats} rounds) | range | particle-steps/s | vs first row (median of the rounds' ratios) | thread speed-up (same) | bytes per particle | list builds per 1000 steps |\n|---|---|---|---|---|---|---|---|---|---|\n"
+        "| workload | N | threads | ns per particle-step (median of {repeats} rounds) | range | particle-steps/s | vs first row (median of the rounds' ratios) | thread speed-up (same) | bytes per particle | list builds per 1000 steps | rods' pair loop (timed steps in lanes) |\n|---|---|---|---|---|---|---|---|---|---|---|\n"
     );
     let base = rows.first();
     for r in rows {
@@ -235,7 +253,7 @@ pub fn table(rows: &[BenchRow], repeats: usize) -> String {
             .map_or("".into(), |o| format!("{:.2}", ratio(o, r)));
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {:.1} - {:.1} | {:.3e} | {} | {} | {:.0} | {:.2} |",
+            "| {} | {} | {} | {:.1} | {:.1} - {:.1} | {:.3e} | {} | {} | {:.0} | {:.2} | {} |",
             r.name,
             r.n,
             r.threads,
@@ -246,7 +264,13 @@ pub fn table(rows: &[BenchRow], repeats: usize) -> String {
             relative,
             speedup,
             r.bytes_per_particle,
-            r.builds_per_kstep
+            r.builds_per_kstep,
+            r.pair_loop
+                .as_ref()
+                .map_or(String::new(), |(l, share)| format!(
+                    "{l} ({:.0}%)",
+                    100.0 * share
+                ))
         );
     }
     s
@@ -268,6 +292,7 @@ mod tests {
             rounds: rounds.to_vec(),
             bytes_per_particle: 140.0,
             builds_per_kstep: 0.0,
+            pair_loop: None,
         }
     }
 
@@ -308,9 +333,14 @@ mod tests {
             })
             .collect();
         let mut heard = Vec::new();
-        let rows = measure_all(&ws, Isa::best(), 5, 1e-6, 2, &mut |m| {
-            heard.push(m.to_string())
-        })
+        let rows = measure_all(
+            &ws,
+            (Isa::best(), PairLoop::default()),
+            5,
+            1e-6,
+            2,
+            &mut |m| heard.push(m.to_string()),
+        )
         .unwrap();
         assert_eq!(rows.len(), 3);
         for (r, w) in rows.iter().zip(&ws) {

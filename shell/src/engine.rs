@@ -13,6 +13,7 @@ use shearsim_core::state::{Columns, ColumnsMut, Header};
 use shearsim_core::Error;
 
 use crate::isa::Isa;
+use crate::pairloop::{LoopUse, PairLoop, Tuner};
 use crate::scene::{Composition, Integrator, ListBy, Scene};
 use crate::threads::{Pool, Threads};
 
@@ -52,6 +53,9 @@ pub trait Engine {
         -> Result<(), Error>;
     /// Adaptive schemes do not step past this time.
     fn set_time_limit(&mut self, time: f64);
+    /// How the steps used the rods' two force loops ([`crate::pairloop`]); `None` for a kernel
+    /// with one.
+    fn pair_loop(&self) -> Option<LoopUse>;
 }
 
 impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
@@ -125,6 +129,85 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     fn set_time_limit(&mut self, time: f64) {
         Sim::set_time_limit(self, time)
     }
+    fn pair_loop(&self) -> Option<LoopUse> {
+        None
+    }
+}
+
+/// A simulation whose kernel has two force loops, run in the one [`Tuner`] says.
+struct Tuned<'a, K: PairKernel, S: Scheme> {
+    sim: Sim<'a, K, S>,
+    tuner: Tuner,
+}
+
+impl<K: PairKernel, S: Scheme> Engine for Tuned<'_, K, S> {
+    fn step(&mut self) -> Result<(), Error> {
+        self.steps(1)
+    }
+    fn steps(&mut self, k: u64) -> Result<(), Error> {
+        let sim = &mut self.sim;
+        self.tuner.steps(k, &mut |lanes, m| {
+            sim.use_lanes(lanes);
+            Engine::steps(sim, m)
+        })
+    }
+    fn step_observed(&mut self) -> Result<Sample, Error> {
+        self.sim.step_observed()
+    }
+    fn step_observed_with(
+        &mut self,
+        angles: Option<&mut ContactAngles<Vec<u64>>>,
+        omega: Option<&mut [f64]>,
+    ) -> Result<Sample, Error> {
+        Engine::step_observed_with(&mut self.sim, angles, omega)
+    }
+    fn observe(&mut self) -> Result<Sample, Error> {
+        self.sim.observe()
+    }
+    fn header(&self) -> &Header {
+        self.sim.header()
+    }
+    fn columns(&self) -> Columns<'_> {
+        self.sim.columns()
+    }
+    fn state_hash(&self) -> u64 {
+        self.sim.state_hash()
+    }
+    fn list_builds(&self) -> u64 {
+        self.sim.list_builds()
+    }
+    fn runs_avx2(&self) -> bool {
+        self.sim.runs_avx2()
+    }
+    fn listed_pairs(&self) -> usize {
+        self.sim.listed_pairs()
+    }
+    fn list_deviation(&self) -> Option<(f64, f64)> {
+        self.sim.list_deviation()
+    }
+    fn placement(&self) -> Option<Placement> {
+        self.sim.placement()
+    }
+    fn perturb_x_ulp(&mut self, particle: usize) {
+        self.sim.perturb_x_ulp(particle)
+    }
+    fn edit_columns(&mut self, f: &mut dyn FnMut(&mut ColumnsMut<'_>)) {
+        Engine::edit_columns(&mut self.sim, f)
+    }
+    fn forces_into(
+        &mut self,
+        fx: &mut [f64],
+        fy: &mut [f64],
+        tau: &mut [f64],
+    ) -> Result<(), Error> {
+        Engine::forces_into(&mut self.sim, fx, fy, tau)
+    }
+    fn set_time_limit(&mut self, time: f64) {
+        self.sim.set_time_limit(time)
+    }
+    fn pair_loop(&self) -> Option<LoopUse> {
+        Some(self.tuner.usage())
+    }
 }
 
 /// All memory of one run, allocated once.
@@ -138,6 +221,8 @@ pub struct Buffers {
     pub threads: Pool,
     /// The instruction set of the step (the best the processor has unless set).
     pub isa: Isa,
+    /// The rods' force loop ([`crate::pairloop`]; auto unless set).
+    pub pair_loop: PairLoop,
 }
 
 /// The reach of the kernel a scene uses, for sizing the lists.
@@ -288,6 +373,7 @@ impl Buffers {
             layout,
             threads: Pool::new(Threads(1)),
             isa: Isa::best(),
+            pair_loop: PairLoop::default(),
         })
     }
 
@@ -302,6 +388,11 @@ impl Buffers {
     /// Runs the step compiled for `isa` (the same bits, see [`crate::isa`]).
     pub fn set_isa(&mut self, isa: Isa) {
         self.isa = isa;
+    }
+
+    /// Runs the rods' force loop `pair_loop` asks for (the same bits, see [`crate::pairloop`]).
+    pub fn set_pair_loop(&mut self, pair_loop: PairLoop) {
+        self.pair_loop = pair_loop;
     }
 }
 
@@ -330,16 +421,6 @@ pub enum Start {
     /// The buffers already hold a state (a checkpoint, a test's configuration).
     AsIs,
 }
-
-/// From this many rods on, the pair loops that only add forces evaluate two listed pairs at a
-/// time in lanes, without branches ([`Spherocylinder::in_lanes`]; the same bits). Below it the
-/// branch predictor learns each step's outcomes, which repeat from step to step, and the
-/// branches are faster. Pinned bench pairs (README, Performance) on an AMD EPYC, with the lanes
-/// sifting a list by centres: alpha = 0.001 at N = 1536 73.7 ns per particle-step with branches,
-/// 76.1 in lanes; at 2048 115.5 and 76.2, at 3072 93.7 and 73.3 (alpha = 1: 80.5 / 85.3, 91.8 /
-/// 81.3, 104.5 / 85.0). On the Intel Xeon before the sifting, N = 1024 gave 42.7 and 59.8, and
-/// N = 4096 about even.
-const RODS_IN_LANES_FROM: usize = 2048;
 
 /// Builds the simulation of `scene` over `bufs` and hands it to `f`.
 pub fn with_engine<R>(
@@ -372,6 +453,7 @@ pub fn with_engine<R>(
         start: Start,
         f: impl FnOnce(&mut dyn Engine) -> R,
     ) -> Result<R, Error> {
+        let pair_loop = bufs.pair_loop;
         let mut sim: Sim<K, S> = Sim::new(
             &mut bufs.header,
             &mut bufs.arena,
@@ -405,13 +487,19 @@ pub fn with_engine<R>(
                 sim.relax_start(relax.0, relax.1)?;
             }
         }
-        Ok(f(&mut sim))
+        if !sim.chooses_loop() {
+            return Ok(f(&mut sim));
+        }
+        let tuner = Tuner::new(pair_loop, sim.header().n as usize);
+        sim.use_lanes(tuner.lanes());
+        Ok(f(&mut Tuned { sim, tuner }))
     }
     let rods = Spherocylinder::new(alpha);
     let flow = (!lees_edwards).then_some(host);
     let relax = (scene.particles.relax_steps, scene.particles.relax_dt);
     let (p, m, a) = (&params, (max_overlap, flow), (adaptive, relax));
-    if alpha > 0.0 && scene.particles.n >= RODS_IN_LANES_FROM {
+    if alpha > 0.0 {
+        // Both force loops, chosen as the steps go (`crate::pairloop`).
         let lanes = rods.in_lanes(!bufs.layout.spine_list);
         type Lanes = SpherocylinderLanes;
         match scene.run.integrator {

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::engine::{explain, with_engine, Buffers, Start};
 use crate::isa::Isa;
+use crate::pairloop::PairLoop;
 use crate::scene::Scene;
 
 /// The golden file: a list of scenes with the steps at which hashes are recorded.
@@ -66,12 +67,12 @@ impl GoldenFile {
 
 /// The state hashes of `scene` from a fresh start after each step count in `at`, the step
 /// compiled for `isa`; with `perturb`, x of particle `perturb` is changed by one ulp right after
-/// the initial configuration is made.
+/// the initial configuration is made. The rods' force loop is `pair_loop`.
 pub fn hashes(
     scene: &Scene,
     at: &[u64],
     perturb: Option<usize>,
-    isa: Isa,
+    (isa, pair_loop): (Isa, PairLoop),
 ) -> Result<Vec<u64>, String> {
     let mut scene = scene.resolved();
     let last = at.last().copied().unwrap_or(0);
@@ -81,6 +82,7 @@ pub fn hashes(
     }
     let mut bufs = Buffers::for_scene(&scene).map_err(|e| explain(&e, &scene))?;
     bufs.set_isa(isa);
+    bufs.set_pair_loop(pair_loop);
     with_engine(
         &scene,
         &mut bufs,
@@ -106,13 +108,18 @@ fn scene_path(golden: &Path, file: &str) -> PathBuf {
     golden.parent().unwrap_or(Path::new(".")).join(file)
 }
 
-/// Recomputes every hash of a golden file, the step compiled for `isa`.
-pub fn check(golden: &Path, perturb: Option<usize>, isa: Isa) -> Result<Vec<Row>, String> {
+/// Recomputes every hash of a golden file, the step compiled for `isa`, the rods' force loop
+/// `pair_loop`.
+pub fn check(
+    golden: &Path,
+    perturb: Option<usize>,
+    speed: (Isa, PairLoop),
+) -> Result<Vec<Row>, String> {
     let g = GoldenFile::read(golden)?;
     let mut rows = Vec::new();
     for s in &g.scenes {
         let scene = Scene::from_file(&scene_path(golden, &s.file)).map_err(|e| e.to_string())?;
-        let got = hashes(&scene, &s.at, perturb, isa)?;
+        let got = hashes(&scene, &s.at, perturb, speed)?;
         for ((step, expected), got) in s.at.iter().zip(&s.hashes).zip(got) {
             rows.push(Row {
                 scene: s.file.clone(),
@@ -131,7 +138,7 @@ pub fn write(golden: &Path) -> Result<(), String> {
     let mut g = GoldenFile::read(golden)?;
     for s in &mut g.scenes {
         let scene = Scene::from_file(&scene_path(golden, &s.file)).map_err(|e| e.to_string())?;
-        s.hashes = hashes(&scene, &s.at, None, Isa::best())?
+        s.hashes = hashes(&scene, &s.at, None, (Isa::best(), PairLoop::default()))?
             .iter()
             .map(|h| format!("{h:016x}"))
             .collect();

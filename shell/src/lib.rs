@@ -12,6 +12,7 @@ pub mod engine;
 pub mod golden;
 pub mod inspect;
 pub mod isa;
+pub mod pairloop;
 pub mod replay;
 pub mod run;
 pub mod scene;

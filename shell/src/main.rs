@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use shearsim::isa::{Isa, IsaChoice};
+use shearsim::pairloop::PairLoop;
 use shearsim::run::{format_report, resume, run_scene, RunOptions, Until};
 use shearsim::scene::Scene;
 use shearsim::threads::Threads;
@@ -133,6 +134,10 @@ struct BenchArgs {
     /// Instruction set of the step: auto (avx2 where the processor has it), avx2, baseline.
     #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
     isa: Isa,
+    /// The rods' force loop: auto (times both on the run and runs the faster), lanes,
+    /// branches. The same results either way.
+    #[arg(long, value_name = "LOOP", default_value = "auto", value_parser = PairLoop::parse)]
+    pair_loop: PairLoop,
 }
 
 #[derive(clap::Args)]
@@ -218,6 +223,9 @@ enum GoldenCommand {
         /// Instruction set of the step: auto (avx2 where the processor has it), avx2, baseline.
         #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
         isa: Isa,
+        /// The rods' force loop: auto (times both and runs the faster), lanes, branches.
+        #[arg(long, value_name = "LOOP", default_value = "auto", value_parser = PairLoop::parse)]
+        pair_loop: PairLoop,
     },
     /// Recompute and rewrite every hash of a golden file.
     Write {
@@ -283,6 +291,10 @@ struct OutputFlags {
     /// (changes speed, never results).
     #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
     isa: Isa,
+    /// The rods' force loop: auto (times both on the run, again every 5 minutes, and runs the
+    /// faster), lanes, branches (changes speed, never results).
+    #[arg(long, value_name = "LOOP", default_value = "auto", value_parser = PairLoop::parse)]
+    pair_loop: PairLoop,
 }
 
 fn parse_isa(s: &str) -> Result<Isa, String> {
@@ -308,6 +320,7 @@ impl OutputFlags {
             progress: !self.quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
             threads: self.threads,
             isa: self.isa,
+            pair_loop: self.pair_loop,
         }
     }
 }
@@ -476,15 +489,16 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
     }
     let workloads = standard(&a.sizes, &a.threads, &a.rod_sizes)?;
     println!(
-        "shearsim {} ({}), release build: {}, instruction set: {}",
+        "shearsim {} ({}), release build: {}, instruction set: {}, rods' pair loop: {}",
         env!("CARGO_PKG_VERSION"),
         env!("SHEARSIM_TARGET"),
         !cfg!(debug_assertions),
-        a.isa
+        a.isa,
+        a.pair_loop
     );
     let rows = measure_all(
         &workloads,
-        a.isa,
+        (a.isa, a.pair_loop),
         a.warmup,
         a.seconds,
         a.repeats,
@@ -656,8 +670,9 @@ fn run_tool(c: Command) -> Result<ExitCode, String> {
             platform,
             perturb_ulp,
             isa,
+            pair_loop,
         }) => {
-            let rows = shearsim::golden::check(&file, perturb_ulp, isa)?;
+            let rows = shearsim::golden::check(&file, perturb_ulp, (isa, pair_loop))?;
             let platform = platform.unwrap_or_else(|| env!("SHEARSIM_TARGET").to_string());
             print!("{}", shearsim::golden::format_rows(&rows, &platform));
             Ok(if rows.iter().all(|r| r.identical()) {

@@ -16,6 +16,7 @@ use crate::distributions::Distributions;
 use crate::driver::{Drive, Stop};
 use crate::engine::{explain, with_engine, Buffers, Engine, Start};
 use crate::isa::Isa;
+use crate::pairloop::{LoopUse, PairLoop};
 use crate::scene::Scene;
 use crate::threads::Threads;
 use crate::trace::{distributions_message, Sink, TraceWriter};
@@ -35,6 +36,8 @@ pub struct RunOptions {
     pub threads: Threads,
     /// The instruction set of the step (changes speed, never results).
     pub isa: Isa,
+    /// The rods' force loop (changes speed, never results).
+    pub pair_loop: PairLoop,
 }
 
 /// What a finished run reports.
@@ -60,6 +63,9 @@ pub struct RunReport {
     pub threads: usize,
     /// The instruction set the step ran in.
     pub isa: String,
+    /// How the unobserved steps used the rods' two force loops (none for disks and the
+    /// implicit scheme).
+    pub pair_loop: Option<LoopUse>,
     /// How the initial configuration was made.
     pub placement: String,
     /// Final state hash, 16 hex digits.
@@ -238,6 +244,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunReport, RunError
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
     bufs.set_threads(opts.threads);
     bufs.set_isa(opts.isa);
+    bufs.set_pair_loop(opts.pair_loop);
     let averages = RunAverages::new(scene.gdot(), scene.transient_steps());
     let distributions = Distributions::for_scene(&scene, &bufs.header)
         .map_err(|e| RunError(format!("scene: {}", explain(&e, &scene))))?;
@@ -296,6 +303,7 @@ pub fn resume(
         .map_err(|e| RunError(format!("checkpoint: {e}")))?;
     bufs.set_threads(opts.threads);
     bufs.set_isa(opts.isa);
+    bufs.set_pair_loop(opts.pair_loop);
     let distributions = Distributions::resumed(&scene, &ck.header, &ck.driver.observers)
         .map_err(|e| RunError(format!("checkpoint: {e}")))?;
     let trace = opts.out.join(trace_name);
@@ -363,7 +371,7 @@ fn execute(
         (
             driven,
             e.state_hash(),
-            e.list_builds(),
+            (e.list_builds(), e.pair_loop()),
             e.placement(),
             e.header().step,
             e.header().strain,
@@ -375,7 +383,7 @@ fn execute(
     if let Some(pb) = &bar {
         pb.finish_and_clear();
     }
-    let (driven, hash, builds, placement, step, strain) = match outcome {
+    let (driven, hash, (builds, pair_loop), placement, step, strain) = match outcome {
         Ok(o) => o,
         Err(e) => {
             // The run could not be set up (bad capacity, impossible placement): no trace of it.
@@ -428,6 +436,7 @@ fn execute(
         bytes_per_particle,
         threads: opts.threads.0,
         isa: opts.isa.to_string(),
+        pair_loop,
         placement: match placement {
             Some(p) => {
                 let drawn = match p.drawn_at_fraction {
@@ -532,6 +541,9 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s ({} thread{}, {})",
         r.steps, r.wall_seconds, r.steps_per_second, r.ns_per_particle_step, r.particle_steps_per_second,
         r.threads, if r.threads == 1 { "" } else { "s" }, r.isa);
+    if let Some(u) = &r.pair_loop {
+        let _ = writeln!(out, "rods' pair loop: {}", u.describe());
+    }
     let _ = writeln!(out, "initial configuration: {}", r.placement);
     let _ = writeln!(
         out,
