@@ -397,6 +397,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         Ok(())
     }
 
+    /// The pairs a and b in lanes: their separations, orientations and diameters.
     #[inline(always)]
     fn lanes(&self, a: &Candidate, b: &Candidate) -> PairLanes {
         let c = &self.cols;
