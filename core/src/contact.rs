@@ -268,10 +268,11 @@ pub trait PairKernel: Copy + Sync {
     fn touch2(&self, _p: &PairLanes) -> LaneTouch {
         LaneTouch::apart()
     }
-    /// Two listed pairs, one per lane: for each, the contact of [`PairKernel::contact`] with the
-    /// same bits where that gives one, and zero force and torques with r >= d where it does not
-    /// (both stages of a lane evaluation at once; the lane loop runs them as two passes over its
-    /// batch).
+    /// Two listed pairs, one per lane, for a kernel that is [`PairKernel::LANES`]: for each, the
+    /// contact of [`PairKernel::contact`] with the same bits where that gives one, and zero
+    /// force and torques with r >= d where it does not (both stages of a lane evaluation at
+    /// once; the lane loop runs them as two passes over its batch). Other kernels are never
+    /// evaluated in lanes and get zero force here.
     #[inline(always)]
     fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
         self.touch2(p).contacts()
@@ -358,10 +359,11 @@ impl Spherocylinder {
     /// away what does not touch, where the branches skip the contact of a pair that is apart:
     /// where the branch predictor learns a step's outcomes (which repeat from step to step in
     /// small systems) the branches are faster, beyond it the lanes, and how far that reaches
-    /// depends on the processor, so the shell times both (README, Performance). With `sift` the pairs whose centres are beyond the reach, (alpha/2 + 1/2)
-    /// (di + dj), are left out first ([`PairKernel::sifts`]): for a list by centres, whose skin
-    /// holds a quarter of its pairs there at alpha = 0.001, not for a list by spines, where that
-    /// costs more than it saves.
+    /// depends on the processor, so the shell times both (README, Performance). With `sift`
+    /// the pairs whose centres are beyond the reach, (alpha/2 + 1/2) (di + dj), are left out
+    /// first ([`PairKernel::sifts`]): for a list by centres, whose skin holds a quarter of its
+    /// pairs there at alpha = 0.001, not for a list by spines, where that costs more than it
+    /// saves.
     pub fn in_lanes(self, sift: bool) -> SpherocylinderLanes {
         SpherocylinderLanes {
             rods: self,
