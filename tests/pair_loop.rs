@@ -71,6 +71,7 @@ fn both_loops_and_the_switching_between_them_give_the_same_bits() {
                 (0, "branches"),
                 "{what}"
             );
+            let mut switched = None;
             for pair_loop in [PairLoop::Lanes, switching()] {
                 let (h1, b1, a1, u1) = run(&s, pair_loop, threads);
                 assert_eq!(h1, h0, "{what}, {pair_loop}: the state differs");
@@ -81,9 +82,11 @@ fn both_loops_and_the_switching_between_them_give_the_same_bits() {
                 );
                 assert!(u1.lanes_steps > 0, "{what}, {pair_loop}: {u1:?}");
                 assert_eq!(u1.lanes_steps + u1.branches_steps, u0.branches_steps);
+                switched = Some(u1);
             }
-            // 196 unobserved steps in stretches of 3, each timing one stretch of each loop.
-            let (.., u) = run(&s, switching(), threads);
+            // The switching run (the last): 196 unobserved steps in stretches of 3, each timing
+            // one stretch of each loop.
+            let u = switched.expect("the loop ran");
             assert!(
                 u.branches_steps >= 90 && u.lanes_steps >= 90,
                 "{what}: {u:?}"
