@@ -7,6 +7,7 @@
 //! One formula serves every traceless G: simple shear (only G_xy = gdot) gives
 //! -gdot (1/2)(1 - beta cos 2 th), pure shear (G_xx = -G_yy = gdot/2) gives -(gdot/2) beta sin 2 th.
 
+use crate::lanes::F2;
 use crate::shape;
 
 /// A traceless 2 x 2 velocity gradient G (G_yy = -G_xx), v_host(r) = G r.
@@ -68,6 +69,17 @@ impl HostFlow {
     pub fn velocity(&self, x: f64, y: f64) -> (f64, f64) {
         (self.gxx * x + self.gxy * y, self.gyx * x - self.gxx * y)
     }
+
+    /// [`HostFlow::velocity`] at two points, one per lane (the same operations).
+    #[inline(always)]
+    pub fn velocity2(&self, x: F2, y: F2) -> (F2, F2) {
+        let (gxx, gxy, gyx) = (
+            F2::splat(self.gxx),
+            F2::splat(self.gxy),
+            F2::splat(self.gyx),
+        );
+        (gxx * x + gxy * y, gyx * x - gxx * y)
+    }
 }
 
 /// Orientation-dependent host rotation, precomputed for one asphericity.
@@ -100,6 +112,17 @@ impl HostRotation {
         let mxy = self.beta * ux * uy;
         g.gyx * mxx - 2.0 * g.gxx * mxy - g.gxy * myy
     }
+
+    /// [`HostRotation::omega`] of two orientations, one per lane (the same operations).
+    #[inline(always)]
+    pub fn omega2(&self, g: &HostFlow, ux: F2, uy: F2) -> F2 {
+        let (iv_frac, beta) = (F2::splat(self.iv_frac), F2::splat(self.beta));
+        let mxx = iv_frac + beta * ux * ux;
+        let myy = iv_frac + beta * uy * uy;
+        let mxy = beta * ux * uy;
+        let two_gxx = F2::splat(2.0 * g.gxx);
+        F2::splat(g.gyx) * mxx - two_gxx * mxy - F2::splat(g.gxy) * myy
+    }
 }
 
 #[cfg(test)]
@@ -122,6 +145,40 @@ mod tests {
                     gyx: 0.0,
                 };
                 assert!((h.omega(&pure, ux, uy) + 0.5 * b * libm::sin(2.0 * th)).abs() < 1e-14);
+            }
+        }
+    }
+
+    #[test]
+    fn lanes_have_the_scalar_bits() {
+        // Simple, pure and a general traceless gradient; points and orientations of all signs.
+        let flows = [
+            HostFlow::simple_shear(4e-7),
+            HostFlow::pure_shear(1e-3),
+            HostFlow {
+                gxx: 0.3,
+                gxy: -1.7,
+                gyx: 0.45,
+            },
+        ];
+        for g in flows {
+            for &alpha in &[0.0, 0.001, 1.0, 4.0] {
+                let h = HostRotation::new(alpha);
+                for k in 0..40 {
+                    let (a, b) = (k as f64 * 0.37 - 7.0, 5.0 - k as f64 * 0.29);
+                    let (ux, uy) = (libm::cos(a), libm::sin(a));
+                    let (vx, vy) = g.velocity2(F2::new(a, b), F2::new(b, -a));
+                    let ((vx0, vx1), (vy0, vy1)) = (vx.lanes(), vy.lanes());
+                    let (sx0, sy0) = g.velocity(a, b);
+                    let (sx1, sy1) = g.velocity(b, -a);
+                    assert_eq!(
+                        [vx0, vy0, vx1, vy1].map(f64::to_bits),
+                        [sx0, sy0, sx1, sy1].map(f64::to_bits)
+                    );
+                    let (w0, w1) = h.omega2(&g, F2::new(ux, uy), F2::new(uy, -ux)).lanes();
+                    let (s0, s1) = (h.omega(&g, ux, uy), h.omega(&g, uy, -ux));
+                    assert_eq!([w0, w1].map(f64::to_bits), [s0, s1].map(f64::to_bits));
+                }
             }
         }
     }

@@ -100,6 +100,18 @@ mod imp {
         pub fn select(m: M2, a: F2, b: F2) -> F2 {
             F2(unsafe { _mm_or_pd(_mm_and_pd(m.0, a.0), _mm_andnot_pd(m.0, b.0)) })
         }
+        /// `a` in the lanes where a < b, `b` in the others (NaN and equal lanes too): one
+        /// `minpd`, whose definition this is, for `select(a.lt(b), a, b)`'s four instructions.
+        #[inline(always)]
+        pub fn lesser(a: F2, b: F2) -> F2 {
+            F2(unsafe { _mm_min_pd(a.0, b.0) })
+        }
+        /// `a` in the lanes where a > b, `b` in the others (NaN and equal lanes too): one
+        /// `maxpd`, whose definition this is.
+        #[inline(always)]
+        pub fn greater(a: F2, b: F2) -> F2 {
+            F2(unsafe { _mm_max_pd(a.0, b.0) })
+        }
     }
 
     /// The square root of one f64 through the SSE2 intrinsic rather than libm's inline
@@ -342,6 +354,27 @@ mod imp {
 pub use imp::sqrt;
 pub use imp::{F2, M2};
 
+/// [`F2::lesser`] and [`F2::greater`] where no instruction is defined as they are (NEON's
+/// `fmin` / `fmax` return NaN for a NaN lane and order -0 below +0; x86's `minpd` / `maxpd`
+/// are these selects).
+#[cfg(not(all(
+    any(target_arch = "x86_64", target_arch = "x86"),
+    target_feature = "sse2",
+    not(feature = "soft-float")
+)))]
+impl F2 {
+    /// `a` in the lanes where a < b, `b` in the others (NaN and equal lanes too).
+    #[inline(always)]
+    pub fn lesser(a: F2, b: F2) -> F2 {
+        F2::select(a.lt(b), a, b)
+    }
+    /// `a` in the lanes where a > b, `b` in the others (NaN and equal lanes too).
+    #[inline(always)]
+    pub fn greater(a: F2, b: F2) -> F2 {
+        F2::select(a.gt(b), a, b)
+    }
+}
+
 macro_rules! binary {
     ($trait:ident, $method:ident, $lane:ident) => {
         impl core::ops::$trait for F2 {
@@ -439,6 +472,9 @@ mod tests {
                 same(pick(x.ne(y)), sel(a != b, b != a));
                 same(pick(x.gt(y).complement()), sel(!(a > b), !(b > a)));
                 same(pick(x.ge(y).and(x.le(y))), sel(a == b, b == a));
+                // minpd / maxpd's definitions, NaN and signed zeros included.
+                same(F2::lesser(x, y), sel(a < b, b < a));
+                same(F2::greater(x, y), sel(a > b, b > a));
             }
         }
     }

@@ -6,6 +6,8 @@
 //! accumulated shear strain kept in [-1/2, 1/2) (MODEL.md section 3). Without simple shear the
 //! offset stays 0 and this is the ordinary periodic box (of the current shape, in pure shear).
 
+use crate::lanes::{F2, M2};
+
 /// The box at one instant (one integrator stage), with everything the pair loop needs precomputed.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LeesEdwards {
@@ -88,6 +90,34 @@ impl LeesEdwards {
         }
         (x, y)
     }
+
+    /// [`LeesEdwards::wrap`] of two points, one per lane, without branches: the image
+    /// corrections are chosen by lane masks (zero where none applies; x - (-L) is x + L), so
+    /// each lane has the bits of the scalar form.
+    #[inline(always)]
+    pub fn wrap2(&self, x: F2, y: F2) -> (F2, F2) {
+        let zero = F2::splat(0.0);
+        let image = |above: M2, below: M2, length: f64| {
+            F2::select(
+                below,
+                F2::splat(-length),
+                F2::select(above, F2::splat(length), zero),
+            )
+        };
+        let (up, down) = (
+            y.ge(F2::splat(self.half_ly)),
+            y.lt(F2::splat(-self.half_ly)),
+        );
+        let (x, y) = (
+            x - image(up, down, self.shift),
+            y - image(up, down, self.ly),
+        );
+        let (right, left) = (
+            x.ge(F2::splat(self.half_lx)),
+            x.lt(F2::splat(-self.half_lx)),
+        );
+        (x - image(right, left, self.lx), y)
+    }
 }
 
 /// Advances the image offset by a strain increment and wraps it into [-1/2, 1/2) by subtracting 1.
@@ -124,5 +154,43 @@ mod tests {
         assert!((x - (4.9 + 4.5 - 10.0)).abs() < 1e-12);
         assert_eq!(advance_offset(0.49, 0.02), (0.49 + 0.02) - 1.0);
         assert_eq!(advance_offset(-0.5, 0.0), -0.5);
+    }
+
+    #[test]
+    fn wrap_in_lanes_has_the_scalar_bits() {
+        // Points inside, on and just past every edge, beyond a corner, signed zeros, NaN;
+        // each in both lanes beside every other, for a sheared, a negative-offset and a
+        // rectangular box.
+        for bx in [
+            LeesEdwards::new(10.0, 0.3),
+            LeesEdwards::new(7.5, -0.5),
+            LeesEdwards::rect(12.0, 3.0, 0.0),
+        ] {
+            let (hx, hy) = (bx.half_lx, bx.half_ly);
+            let xs = [
+                0.0,
+                -0.0,
+                1.25,
+                hx,
+                -hx,
+                hx + 0.1,
+                -hx - 1e-9,
+                2.0 * hx,
+                f64::NAN,
+            ];
+            let ys = [0.0, -0.0, -2.5, hy, -hy, hy + 1e-12, -hy - 0.4, f64::NAN];
+            let point = |k: usize| (xs[k % xs.len()], ys[k / xs.len()]);
+            let count = xs.len() * ys.len();
+            for (a, b) in (0..count).flat_map(|a| (0..count).map(move |b| (a, b))) {
+                let ((ax, ay), (bx_, by)) = (point(a), point(b));
+                let (x, y) = bx.wrap2(F2::new(ax, bx_), F2::new(ay, by));
+                let ((x0, x1), (y0, y1)) = (x.lanes(), y.lanes());
+                for ((px, py), (sx, sy)) in
+                    [((x0, y0), bx.wrap(ax, ay)), ((x1, y1), bx.wrap(bx_, by))]
+                {
+                    assert_eq!((px.to_bits(), py.to_bits()), (sx.to_bits(), sy.to_bits()));
+                }
+            }
+        }
     }
 }

@@ -499,26 +499,64 @@ impl Velocities<'_> {
         let (mob_t, mob_r) = (&self.mob_t[r.clone()], &self.mob_r[r]);
         let (fy, tau) = (&mut fy[..len], &mut tau[..len]);
         let (flow, host) = (&self.flow, &self.host);
-        let mut check = 0.0;
-        let (mut fastest, mut speed2) = (0, 0.0);
-        // Kernels without torques are disks (beta = 0): the host rotation does not depend on the
-        // orientation, and this is the same number the formula gives for every particle.
+        // Two particles at a time in lanes (the velocities have the scalar form's bits): each
+        // lane keeps its own first fastest particle, and the two are combined as the scalar
+        // loop would have found them. Only the check's rounding differs: it sums the lanes
+        // apart, and whether it is finite is all it is for.
         let w_disk = host.omega(flow, 1.0, 0.0);
-        for i in 0..len {
-            let (hx, hy) = flow.velocity(x[i], y[i]);
-            let (ex, ey) = (fx[i] * mob_t[i], fy[i] * mob_t[i]);
-            fx[i] = hx + ex;
-            fy[i] = hy + ey;
+        let (mut best, mut best_at, mut sums) = (F2::splat(0.0), F2::splat(0.0), F2::splat(0.0));
+        // The lanes' particle indices, counted in lanes (exact in f64 far beyond any N).
+        let mut at = F2::new(0.0, 1.0);
+        let mut k = 0;
+        while k + 1 < len {
+            let l = k + 1;
+            let two = |c: &[f64]| F2::new(c[k], c[l]);
+            let (hx, hy) = flow.velocity2(two(x), two(y));
+            let mob = two(mob_t);
+            let (ex, ey) = (two(fx) * mob, two(fy) * mob);
+            let (vx, vy) = (hx + ex, hy + ey);
+            let e2 = ex * ex + ey * ey;
+            let faster = e2.gt(best);
+            best = F2::select(faster, e2, best);
+            best_at = F2::select(faster, at, best_at);
+            // Kernels without torques are disks (beta = 0): the host rotation does not depend
+            // on the orientation, and this is the same number the formula gives for every
+            // particle.
+            let w = if K::TORQUES {
+                host.omega2(flow, two(ux), two(uy)) + two(tau) * two(mob_r)
+            } else {
+                F2::splat(w_disk)
+            };
+            (fx[k], fx[l]) = vx.lanes();
+            (fy[k], fy[l]) = vy.lanes();
+            (tau[k], tau[l]) = w.lanes();
+            sums = sums + (vx + vy + w);
+            at = at + F2::splat(2.0);
+            k += 2;
+        }
+        let ((s0, s1), (at0, at1)) = (best.lanes(), best_at.lanes());
+        let (mut fastest, mut speed2) = if s1 > s0 || (s1 == s0 && at1 < at0) {
+            (at1 as usize, s1)
+        } else {
+            (at0 as usize, s0)
+        };
+        let (c0, c1) = sums.lanes();
+        let mut check = c0 + c1;
+        if k < len {
+            let (hx, hy) = flow.velocity(x[k], y[k]);
+            let (ex, ey) = (fx[k] * mob_t[k], fy[k] * mob_t[k]);
+            fx[k] = hx + ex;
+            fy[k] = hy + ey;
             let e2 = ex * ex + ey * ey;
             if e2 > speed2 {
-                (fastest, speed2) = (i, e2);
+                (fastest, speed2) = (k, e2);
             }
-            tau[i] = if K::TORQUES {
-                host.omega(flow, ux[i], uy[i]) + tau[i] * mob_r[i]
+            tau[k] = if K::TORQUES {
+                host.omega(flow, ux[k], uy[k]) + tau[k] * mob_r[k]
             } else {
                 w_disk
             };
-            check += fx[i] + fy[i] + tau[i];
+            check += fx[k] + fy[k] + tau[k];
         }
         Fastest {
             particle: first + fastest,
@@ -933,6 +971,116 @@ mod tests {
         }
         row_start[n] = len as u32;
         (row_start, nbrs)
+    }
+
+    #[test]
+    fn velocities_in_lanes_are_the_scalar_loop_s() {
+        // The velocities' bits, the first fastest particle (ties in either lane, at the odd
+        // last one, or none faster than zero) and a finite check, against the scalar loop of
+        // the formulas, for odd and even counts, with and without torques.
+        let flow = HostFlow {
+            gxx: 0.01,
+            gxy: 0.3,
+            gyx: -0.02,
+        };
+        let host = HostRotation::new(0.5);
+        let mut uniform = crate::testing::uniform(0x9e37_79b9_7f4a_7c15);
+        let mut next = move || uniform() - 0.5;
+        const N: usize = 13;
+        for case in 0..60 {
+            let len = 1 + case % N;
+            let col = |next: &mut dyn FnMut() -> f64| core::array::from_fn::<f64, N, _>(|_| next());
+            let (x, y, ux, uy) = (
+                col(&mut next),
+                col(&mut next),
+                col(&mut next),
+                col(&mut next),
+            );
+            let (mut mob_t, mob_r) = (
+                col(&mut next).map(|m| m + 1.0),
+                col(&mut next).map(|m| m + 2.0),
+            );
+            let mut forces = [col(&mut next), col(&mut next), col(&mut next)];
+            if case % 4 != 3 {
+                // Equal mobilities and no force along y: equal forces make equal speeds.
+                (mob_t, forces[1]) = ([1.5; N], [0.0; N]);
+            }
+            match case % 4 {
+                // Every particle as fast as the first: the first wins.
+                0 => forces[0] = [forces[0][0]; N],
+                // Ties between the two lanes' bests and with the odd last particle: the first
+                // of them wins.
+                1 => {
+                    forces[0] = forces[0].map(|f| 0.1 * f);
+                    forces[0][len / 2] = 9.0;
+                    forces[0][(len / 2 + 1).min(len - 1)] = -9.0;
+                    forces[0][len - 1] = 9.0;
+                }
+                // No force: nobody is faster than zero, particle 0 is named.
+                2 => forces[0] = [0.0; N],
+                _ => {}
+            }
+            let diameter = [1.0; N];
+            let angle = [0.0; N];
+            let v = Velocities {
+                cols: Columns {
+                    x: &x,
+                    y: &y,
+                    ux: &ux,
+                    uy: &uy,
+                    angle: &angle,
+                    diameter: &diameter,
+                },
+                mob_t: &mob_t,
+                mob_r: &mob_r,
+                flow,
+                host,
+            };
+            for torques in [true, false] {
+                let [mut fx, mut fy, mut tau] = forces;
+                let got = if torques {
+                    v.apply::<crate::contact::Spherocylinder>(
+                        0,
+                        &mut fx[..len],
+                        &mut fy[..len],
+                        &mut tau[..len],
+                    )
+                } else {
+                    v.apply::<crate::contact::Disk>(
+                        0,
+                        &mut fx[..len],
+                        &mut fy[..len],
+                        &mut tau[..len],
+                    )
+                };
+                let (mut fastest, mut speed2) = (0, 0.0);
+                for i in 0..len {
+                    let [fxi, fyi, ti] = forces.map(|f| f[i]);
+                    let (hx, hy) = flow.velocity(x[i], y[i]);
+                    let (ex, ey) = (fxi * mob_t[i], fyi * mob_t[i]);
+                    let w = if torques {
+                        host.omega(&flow, ux[i], uy[i]) + ti * mob_r[i]
+                    } else {
+                        host.omega(&flow, 1.0, 0.0)
+                    };
+                    let bits = [fx[i], fy[i], tau[i]].map(f64::to_bits);
+                    assert_eq!(
+                        bits,
+                        [hx + ex, hy + ey, w].map(f64::to_bits),
+                        "case {case} particle {i}"
+                    );
+                    if ex * ex + ey * ey > speed2 {
+                        (fastest, speed2) = (i, ex * ex + ey * ey);
+                    }
+                }
+                assert_eq!(
+                    (got.particle, got.speed2.to_bits()),
+                    (fastest, speed2.to_bits()),
+                    "case {case}"
+                );
+                assert!(got.check.is_finite());
+            }
+        }
     }
 
     #[test]

@@ -14,6 +14,7 @@ use crate::dynamics::{HostFlow, HostRotation};
 use crate::error::Error;
 use crate::implicit::{self, Both, Recorder, System, Vec3};
 use crate::init;
+use crate::lanes::F2;
 use crate::lees_edwards::{advance_offset, LeesEdwards};
 use crate::neighbours::{ListSettings, NeighbourList};
 use crate::observe::{
@@ -1896,10 +1897,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let (vx, vy, w) = (&*self.vx, &*self.vy, &*self.w);
             parallel::for_chunks(self.par, c, &|c| {
                 let a = c.first;
-                for k in 0..c.x.len() {
-                    let i = a + k;
-                    (c.x[k], c.y[k]) = bx1.wrap(c.x[k] + dt * vx[i], c.y[k] + dt * vy[i]);
-                }
+                move_columns(&bx1, dt, c.x, c.y, &vx[a..], &vy[a..]);
                 rotate_columns(c.ux, c.uy, c.angle, |k| dt * w[a + k], shared);
             });
         } else if S::STAGES == 4 {
@@ -1962,6 +1960,30 @@ fn shared_factors<K: PairKernel>(n: usize, phi0: impl FnOnce() -> f64) -> Option
         None
     } else {
         Some(rotation_factors(phi0()))
+    }
+}
+
+/// One Euler move of a chunk's positions, wrapped into the box: (x, y) = wrap(x + dt vx,
+/// y + dt vy), two particles at a time in lanes ([`LeesEdwards::wrap2`], the scalar form's
+/// bits).
+#[inline(always)]
+fn move_columns(bx: &LeesEdwards, dt: f64, x: &mut [f64], y: &mut [f64], vx: &[f64], vy: &[f64]) {
+    let n = x.len();
+    let (y, vx, vy) = (&mut y[..n], &vx[..n], &vy[..n]);
+    let dt2 = F2::splat(dt);
+    let mut k = 0;
+    while k + 1 < n {
+        let l = k + 1;
+        let (px, py) = bx.wrap2(
+            F2::new(x[k], x[l]) + dt2 * F2::new(vx[k], vx[l]),
+            F2::new(y[k], y[l]) + dt2 * F2::new(vy[k], vy[l]),
+        );
+        (x[k], x[l]) = px.lanes();
+        (y[k], y[l]) = py.lanes();
+        k += 2;
+    }
+    if k < n {
+        (x[k], y[k]) = bx.wrap(x[k] + dt * vx[k], y[k] + dt * vy[k]);
     }
 }
 

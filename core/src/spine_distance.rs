@@ -91,8 +91,9 @@ pub fn spine_closest_points(dr: DVec2, ui: DVec2, hi: f64, uj: DVec2, hj: f64) -
 /// [`clamp`] in two lanes.
 #[inline(always)]
 fn clamp2(v: F2, h: F2) -> F2 {
-    let v = F2::select(v.gt(h), h, v);
-    F2::select(v.lt(-h), -h, v)
+    // select(v > h, h, v), then select(v < -h, -h, v): on x86 one minpd and one maxpd
+    // instead of eight instructions (F2::lesser, F2::greater).
+    F2::greater(-h, F2::lesser(h, v))
 }
 
 /// [`spine_closest_points`] of two pairs, one per lane: (s, t) with the same bits. Both the
@@ -115,8 +116,7 @@ pub fn spine_closest_points2(
     let den = F2::splat(1.0) - b * b;
     let general = clamp2((p - b * q) / den, hi);
     let (lo, up) = (p - hj, p + hj);
-    let lo = F2::select(lo.gt(-hi), lo, -hi);
-    let up = F2::select(up.lt(hi), up, hi);
+    let (lo, up) = (F2::greater(lo, -hi), F2::lesser(up, hi));
     let end = F2::select(p.gt(F2::splat(0.0)), hi, -hi);
     let parallel = F2::select(lo.le(up), F2::splat(0.5) * (lo + up), end);
     let s = F2::select(den.gt(F2::splat(PARALLEL_EPS)), general, parallel);
