@@ -108,6 +108,62 @@ fn a_time_step_far_too_large_is_stopped_by_the_guard_with_its_reason() {
     assert!(r.to_string().contains("lower run.dt"), "{r}");
 }
 
+/// The guard's first error of a fresh start, stepping unobserved or observed.
+fn first_error(s: &Scene, observed: bool) -> Error {
+    let mut bufs = Buffers::for_scene(s).unwrap();
+    with_engine(s, &mut bufs, Start::Fresh, |e| {
+        for _ in 0..s.total_steps() {
+            let r = if observed {
+                e.step_observed().map(|_| ())
+            } else {
+                e.step()
+            };
+            if let Err(err) = r {
+                return err;
+            }
+        }
+        panic!("the guard stops a step of dt = 5")
+    })
+    .unwrap()
+}
+
+#[test]
+fn the_guard_names_the_same_fastest_particle_whether_a_step_is_observed_or_not() {
+    // An unobserved step computes the velocities block by block of rows as their forces become
+    // final, an observed one in one pass after all forces: the fastest particle (the first in
+    // index order among equals) and its displacement must come out the same, also when it lies
+    // beyond the first block.
+    for alpha in [0.0, 1.0] {
+        let s = scene(3000, alpha, 0.9, 1e-3, 5.0, 20);
+        let (plain, observed) = (first_error(&s, false), first_error(&s, true));
+        match (&plain, &observed) {
+            (
+                Error::Unstable {
+                    step,
+                    particle,
+                    displacement,
+                    ..
+                },
+                Error::Unstable {
+                    step: step2,
+                    particle: particle2,
+                    displacement: d2,
+                    ..
+                },
+            ) => {
+                assert_eq!((step, particle), (step2, particle2), "alpha {alpha}");
+                assert_eq!(displacement.to_bits(), d2.to_bits(), "alpha {alpha}");
+                assert!(
+                    *particle >= shearsim_core::parallel::VELOCITY_BLOCK,
+                    "alpha {alpha}: the scene's fastest particle ({particle}) should lie past the \
+                     first block of rows"
+                );
+            }
+            _ => panic!("alpha {alpha}: {plain} / {observed}"),
+        }
+    }
+}
+
 #[test]
 fn the_overlap_limit_stops_a_run_with_the_pair_named() {
     let mut s = scene(256, 1.0, 0.9, 1e-3, 0.02, 100);

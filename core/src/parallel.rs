@@ -479,6 +479,53 @@ impl Fastest {
 }
 
 impl Velocities<'_> {
+    /// [`Velocities::apply`] as a function of its own, for the loops that call it between
+    /// blocks of rows (inlined there, it made the pair loop beside it longer: 5% more
+    /// instructions in paper-2d-euler, cachegrind); with `AVX2` compiled for AVX2 (two-operand
+    /// SSE2 needs a copy where AVX's three-operand forms do not: a third more instructions).
+    #[inline(always)]
+    #[allow(unsafe_code)]
+    pub fn apply_block<K: PairKernel, const AVX2: bool>(
+        &self,
+        first: usize,
+        fx: &mut [f64],
+        fy: &mut [f64],
+        tau: &mut [f64],
+    ) -> Fastest {
+        #[cfg(target_arch = "x86_64")]
+        if AVX2 {
+            // SAFETY: AVX2 pair loops (whose callers pass AVX2) are made only below
+            // `Sim::advance_avx2`, on a processor checked for it.
+            return unsafe { self.apply_avx2::<K>(first, fx, fy, tau) };
+        }
+        self.apply_base::<K>(first, fx, fy, tau)
+    }
+
+    #[inline(never)]
+    fn apply_base<K: PairKernel>(
+        &self,
+        first: usize,
+        fx: &mut [f64],
+        fy: &mut [f64],
+        tau: &mut [f64],
+    ) -> Fastest {
+        self.apply::<K>(first, fx, fy, tau)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn apply_avx2<K: PairKernel>(
+        &self,
+        first: usize,
+        fx: &mut [f64],
+        fy: &mut [f64],
+        tau: &mut [f64],
+    ) -> Fastest {
+        self.apply::<K>(first, fx, fy, tau)
+    }
+
     /// Turns the forces (fx, fy, tau) of particles first.. (the slices' range) into velocities.
     #[inline(always)]
     pub fn apply<K: PairKernel>(
@@ -564,6 +611,18 @@ impl Velocities<'_> {
             check,
         }
     }
+}
+
+/// Rows per block of the force loops that compute each block's velocities as soon as its forces
+/// are final: the block's columns (eight of them, 16 KiB) stay in the first-level cache until
+/// its velocities are computed.
+pub const VELOCITY_BLOCK: usize = 256;
+
+/// `rows` in consecutive blocks of at most [`VELOCITY_BLOCK`] rows.
+pub fn blocks(rows: Range<usize>) -> impl Iterator<Item = Range<usize>> {
+    rows.clone()
+        .step_by(VELOCITY_BLOCK)
+        .map(move |a| a..(a + VELOCITY_BLOCK).min(rows.end))
 }
 
 /// Runs tasks, each exactly once, possibly at the same time. Implemented by the caller (the
@@ -911,9 +970,9 @@ fn work<K: PairKernel, const AVX2: bool>(
             })
         });
     }
-    let result = earlier.and_then(|()| {
+    let own_rows = |rows: Range<usize>, fx: &mut [f64], fy: &mut [f64], tau: &mut [f64]| {
         pl.add_forces(
-            a..b,
+            rows,
             |_| true,
             |i, j, c| {
                 fx[i - a] += c.force.x;
@@ -930,10 +989,25 @@ fn work<K: PairKernel, const AVX2: bool>(
                 }
             },
         )
-    });
-    t.result = result.map(|()| match vel {
-        Some(v) => v.apply::<K>(a, fx, fy, tau),
-        None => Fastest::default(),
+    };
+    t.result = earlier.and_then(|()| {
+        let Some(v) = vel else {
+            return own_rows(a..b, fx, fy, tau).map(|()| Fastest::default());
+        };
+        // As in the serial loop, each block's velocities as soon as its forces are final: the
+        // incoming rows are done, and no later own row adds to particles a..=i.
+        let mut out = Fastest::default();
+        for rows in blocks(a..b) {
+            own_rows(rows.clone(), fx, fy, tau)?;
+            let r = rows.start - a..rows.end - a;
+            out = out.then(v.apply_block::<K, AVX2>(
+                rows.start,
+                &mut fx[r.clone()],
+                &mut fy[r.clone()],
+                &mut tau[r],
+            ));
+        }
+        Ok(out)
     });
 }
 

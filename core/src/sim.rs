@@ -1216,21 +1216,31 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             // Without torques the column is only written (with the host rotation) afterwards.
             tau.fill(0.0);
         }
-        let mut add = |i: usize, j: usize, c: &Contact| {
-            // One check for the six accesses: the compiler does not know that the three
-            // columns have the same length, and in the staged loop's batch function it reloads
-            // them (about 10 instructions fewer per touching rod pair, cachegrind).
-            let n = fx.len();
-            assert!(i < n && j < n && fy.len() == n && tau.len() == n);
-            fx[i] += c.force.x;
-            fy[i] += c.force.y;
-            fx[j] -= c.force.x;
-            fy[j] -= c.force.y;
-            if K::TORQUES {
-                tau[i] += c.torque_i;
-                tau[j] += c.torque_j;
+        if !O::ACTIVE && velocities {
+            // The velocities of each block of rows as soon as its forces are final (the half
+            // list's row i holds only j > i, so no later row adds to particles 0..=i): they
+            // are computed while the block's columns are still in the cache, not in a second
+            // pass over all of them. Each force receives the same additions in the same order.
+            let vel = velocities!(self);
+            let mut out = Fastest::default();
+            for rows in parallel::blocks(0..n) {
+                pl.add_forces(
+                    rows.clone(),
+                    |_| true,
+                    |i, j, c| add_pair::<K>(fx, fy, tau, i, j, c),
+                )
+                .map_err(too_close)?;
+                let r = rows.clone();
+                out = out.then(vel.apply_block::<K, AVX2>(
+                    r.start,
+                    &mut fx[rows],
+                    &mut fy[r.clone()],
+                    &mut tau[r],
+                ));
             }
-        };
+            return Ok(Some(out));
+        }
+        let mut add = |i: usize, j: usize, c: &Contact| add_pair::<K>(fx, fy, tau, i, j, c);
         if !O::ACTIVE {
             return pl
                 .add_forces(0..n, |_| true, add)
@@ -1960,6 +1970,31 @@ fn shared_factors<K: PairKernel>(n: usize, phi0: impl FnOnce() -> f64) -> Option
         None
     } else {
         Some(rotation_factors(phi0()))
+    }
+}
+
+/// Adds the contact of the pair (i, j) to both particles' forces (and torques).
+#[inline(always)]
+fn add_pair<K: PairKernel>(
+    fx: &mut [f64],
+    fy: &mut [f64],
+    tau: &mut [f64],
+    i: usize,
+    j: usize,
+    c: &Contact,
+) {
+    // One check for the six accesses: the compiler does not know that the three columns have
+    // the same length, and in the staged loop's batch function it reloads them (about 10
+    // instructions fewer per touching rod pair, cachegrind).
+    let n = fx.len();
+    assert!(i < n && j < n && fy.len() == n && tau.len() == n);
+    fx[i] += c.force.x;
+    fy[i] += c.force.y;
+    fx[j] -= c.force.x;
+    fy[j] -= c.force.y;
+    if K::TORQUES {
+        tau[i] += c.torque_i;
+        tau[j] += c.torque_j;
     }
 }
 
