@@ -878,8 +878,9 @@ pub fn split_rows(row_start: &[u32], workers: usize, bounds: &mut [usize; MAX_WO
     bounds[workers] = n;
 }
 
-/// The elastic forces (and torques) of the listed contacts into fx, fy, tau, then, with `vel`,
-/// the velocities, split over the executor's workers: the same bits as the serial loops.
+/// The elastic forces (and torques) of the listed contacts into fx, fy, tau and, with `vel`,
+/// each block of rows' velocities as soon as its forces are final, split over the executor's
+/// workers: the same bits as the serial loops.
 /// `split` must have been updated for the pair loop's list and the executor's workers.
 #[allow(unsafe_code)]
 pub fn evaluate<K: PairKernel, const AVX2: bool>(

@@ -1163,9 +1163,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             .map(|_| ())
     }
 
-    /// [`Sim::accumulate_forces`]; with `velocities`, when the loop runs on the parallel
-    /// workers, they also turn their forces into velocities and the fastest particle is returned
-    /// (`None`: the caller computes the velocities).
+    /// [`Sim::accumulate_forces`]; with `velocities` and no active observer, the loop (serial
+    /// or on the parallel workers) also turns each block of rows' forces into velocities as
+    /// soon as they are final, and the fastest particle is returned (`None`: the caller
+    /// computes the velocities).
     fn forces_then_velocities<O: PairObserver, const AVX2: bool>(
         &mut self,
         bx: &LeesEdwards,
