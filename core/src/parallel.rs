@@ -614,8 +614,8 @@ impl Velocities<'_> {
 }
 
 /// Rows per block of the force loops that compute each block's velocities as soon as its forces
-/// are final: the block's columns (eight of them, 16 KiB) stay in the first-level cache until
-/// its velocities are computed.
+/// are final: the nine columns of the block that the velocities read (18 KiB) stay in the
+/// first-level cache until then.
 pub const VELOCITY_BLOCK: usize = 256;
 
 /// `rows` in consecutive blocks of at most [`VELOCITY_BLOCK`] rows.
