@@ -371,26 +371,26 @@ fn a_file_system_too_small_for_the_run_is_refused_before_it_starts() {
 /// here asserts a number beyond its being a positive rate).
 #[test]
 fn bench_prints_the_standard_table() {
-    let out = Command::new(shearsim_bin("dev"))
-        .args([
+    // A short bench: one round of 0.01 s stretches after 10 warm-up steps.
+    let bench = |extra: &[&str]| {
+        let quick = [
             "bench",
-            "--sizes",
-            "256",
             "--seconds",
             "0.01",
             "--repeats",
             "1",
             "--warmup",
             "10",
-            "--threads",
-            "1,2",
-            "--rod-sizes",
-            "256",
-        ])
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{text}");
+        ];
+        let out = Command::new(shearsim_bin("dev"))
+            .args(quick.iter().chain(extra))
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(out.status.success(), "{text}");
+        text
+    };
+    let text = bench(&["--sizes", "256", "--threads", "1,2", "--rod-sizes", "256"]);
     let rows: Vec<&str> = text.lines().filter(|l| l.starts_with("| ")).collect();
     // Header, four workloads at N = 1024, N = 256 on one and two threads, and the two rod
     // shapes at N = 256.
@@ -410,6 +410,20 @@ fn bench_prints_the_standard_table() {
     // The two-thread row states its speed-up over the one-thread row.
     let speedup: f64 = rows[6].split('|').nth(8).unwrap().trim().parse().unwrap();
     assert!(speedup > 0.0, "{}", rows[6]);
+    // One size per workload: no cost over N to show.
+    assert!(!text.contains("Cost over N"), "{text}");
+    let text = bench(&["--sizes", "256,512", "--threads", "1"]);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("- disks, Euler: N = 256 1.00, N = 512 "))
+        .unwrap_or_else(|| panic!("no cost over N of the disks: {text}"));
+    let spread: f64 = line
+        .rsplit("largest / smallest ")
+        .next()
+        .and_then(|v| v.strip_suffix('x'))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!(spread >= 1.0, "{line}");
     let bad = Command::new(shearsim_bin("dev"))
         .args(["bench", "--repeats", "0"])
         .output()

@@ -276,6 +276,53 @@ pub fn table(rows: &[BenchRow], repeats: usize) -> String {
     s
 }
 
+/// The cost over N of each workload timed at several sizes on one thread (the scaling rows:
+/// names "..., N = n"): every size's time over the smallest size's, both from the same round,
+/// the median over the rounds, and the largest of these over the smallest (the smallest size
+/// counting 1). Within a round the sizes are timed minutes apart at most, so a slow stretch of a
+/// shared machine moves both times of a ratio, where it moves a median of one size alone.
+/// Empty when no workload has two sizes.
+pub fn over_n(rows: &[BenchRow]) -> String {
+    let mut families: Vec<(&str, Vec<&BenchRow>)> = Vec::new();
+    for r in rows.iter().filter(|r| r.threads == 1) {
+        let Some((family, _)) = r.name.split_once(", N = ") else {
+            continue;
+        };
+        match families.iter_mut().find(|(f, _)| *f == family) {
+            Some((_, members)) => members.push(r),
+            None => families.push((family, vec![r])),
+        }
+    }
+    let mut s = String::new();
+    for (family, mut members) in families {
+        if members.len() < 2 {
+            continue;
+        }
+        members.sort_by_key(|r| r.n);
+        let base = members[0];
+        let ratios: Vec<(usize, f64)> = members.iter().map(|r| (r.n, ratio(r, base))).collect();
+        let (lo, hi) = ratios
+            .iter()
+            .fold((1.0f64, 1.0f64), |(lo, hi), &(_, q)| (lo.min(q), hi.max(q)));
+        if s.is_empty() {
+            s.push_str(
+                "Cost over N on one thread: each size's time over the smallest size's in the same round (median of the rounds), and the largest of these over the smallest:\n",
+            );
+        }
+        let cells: Vec<String> = ratios
+            .iter()
+            .map(|(n, q)| format!("N = {n} {q:.2}"))
+            .collect();
+        let _ = writeln!(
+            s,
+            "- {family}: {}; largest / smallest {:.2}x",
+            cells.join(", "),
+            hi / lo
+        );
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -319,6 +366,37 @@ mod tests {
         assert_eq!(cells[0][7], "1.00x");
         assert_eq!(cells[1][7], "2.00x");
         assert_eq!(cells[2][8], "1.60");
+    }
+
+    fn sized(name: &str, n: usize, threads: usize, rounds: &[f64]) -> BenchRow {
+        BenchRow {
+            n,
+            ..row(&format!("{name}, N = {n}"), threads, rounds)
+        }
+    }
+
+    /// The cost over N is taken within rounds, against the family's smallest size whatever
+    /// order the sizes were timed in, and the spread counts a size cheaper than the smallest:
+    /// here the medians of the sizes alone would read 10, 30 and 30 (3x), the rounds' ratios
+    /// 1, 1.2 and 0.8.
+    #[test]
+    fn the_cost_over_n_is_taken_within_rounds_against_the_smallest_size() {
+        let rows = [
+            row("disks, Euler", 1, &[5.0, 5.0, 5.0]),
+            sized("rods", 4096, 1, &[12.0, 36.0, 36.0]),
+            sized("rods", 256, 1, &[10.0, 30.0, 30.0]),
+            sized("rods", 65536, 1, &[8.0, 24.0, 30.0]),
+            sized("rods", 256, 2, &[1.0, 1.0, 1.0]),
+            sized("disks", 1024, 1, &[7.0, 7.0, 7.0]),
+        ];
+        let text = over_n(&rows);
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 2, "{text}");
+        assert_eq!(
+            lines[1],
+            "- rods: N = 256 1.00, N = 4096 1.20, N = 65536 0.80; largest / smallest 1.50x"
+        );
+        assert_eq!(over_n(&rows[..2]), "");
     }
 
     /// Every workload is timed once per round, each after its own warm-up.

@@ -483,7 +483,7 @@ fn parse_integrators(names: &[String]) -> Result<Vec<shearsim::scene::Integrator
 }
 
 fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
-    use shearsim::bench::{measure_all, standard, table};
+    use shearsim::bench::{measure_all, over_n, standard, table};
     if !(a.seconds > 0.0 && a.seconds.is_finite()) || a.repeats == 0 {
         return Err("--seconds must be > 0 and --repeats >= 1".into());
     }
@@ -505,6 +505,7 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
         &mut |m| eprintln!("{m}"),
     )?;
     print!("{}", table(&rows, a.repeats));
+    print!("{}", over_n(&rows));
     Ok(ExitCode::SUCCESS)
 }
 
