@@ -452,8 +452,48 @@ pub struct Velocities<'c> {
     pub cols: Columns<'c>,
     pub mob_t: &'c [f64],
     pub mob_r: &'c [f64],
+    /// With at most two diameters, their mobilities: the loop then chooses each particle's
+    /// from its diameter, which the force loop has just read, instead of reading the mobility
+    /// columns (16 bytes per particle and step less from memory; the same numbers).
+    pub sizes: Option<&'c TwoSizes>,
     pub flow: HostFlow,
     pub host: HostRotation,
+}
+
+/// The mobilities of a system of at most two diameters, by diameter: every diameter is `small`
+/// or larger, and a larger one is the other size.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TwoSizes {
+    pub small: f64,
+    /// Translational and rotational mobility of the small size, then of the other.
+    pub small_mob: (f64, f64),
+    pub big_mob: (f64, f64),
+}
+
+impl TwoSizes {
+    /// The two sizes of `diameter`, when it holds no more, with the mobility `mob` gives each
+    /// (computed once per size, so the same numbers as computed per particle).
+    pub fn of(diameter: &[f64], mob: impl Fn(f64) -> (f64, f64)) -> Option<TwoSizes> {
+        let (&first, rest) = diameter.split_first()?;
+        let (mut small, mut big) = (first, first);
+        for &d in rest {
+            if d != small && d != big {
+                if small != big {
+                    return None;
+                }
+                if d < small {
+                    small = d;
+                } else {
+                    big = d;
+                }
+            }
+        }
+        Some(TwoSizes {
+            small,
+            small_mob: mob(small),
+            big_mob: mob(big),
+        })
+    }
 }
 
 /// The fastest particle relative to the host flow (the first one in index order) and a sum of
@@ -481,8 +521,10 @@ impl Fastest {
 impl Velocities<'_> {
     /// [`Velocities::apply`] as a function of its own, for the loops that call it between
     /// blocks of rows (inlined there, it made the pair loop beside it longer: 5% more
-    /// instructions in paper-2d-euler, cachegrind); with `AVX2` compiled for AVX2 (two-operand
-    /// SSE2 needs a copy where AVX's three-operand forms do not: a third more instructions).
+    /// instructions in paper-2d-euler, cachegrind) and for the pass after the observed force
+    /// loops (inlined there with its choice by size, 0.8% more); with `AVX2` compiled for AVX2
+    /// (two-operand SSE2 needs a copy where AVX's three-operand forms do not: a third more
+    /// instructions).
     #[inline(always)]
     #[allow(unsafe_code)]
     pub fn apply_block<K: PairKernel, const AVX2: bool>(
@@ -535,15 +577,55 @@ impl Velocities<'_> {
         fy: &mut [f64],
         tau: &mut [f64],
     ) -> Fastest {
+        let r = first..first + fx.len();
+        match self.sizes {
+            Some(s) => {
+                let dia = &self.cols.diameter[r];
+                let (small, (st, sr), (bt, br)) = (s.small, s.small_mob, s.big_mob);
+                let lanes = |k: usize| {
+                    let big = F2::new(dia[k], dia[k + 1]).gt(F2::splat(small));
+                    (
+                        F2::select(big, F2::splat(bt), F2::splat(st)),
+                        F2::select(big, F2::splat(br), F2::splat(sr)),
+                    )
+                };
+                let one = |k: usize| if dia[k] > small { (bt, br) } else { (st, sr) };
+                self.apply_with::<K>(first, fx, fy, tau, lanes, one)
+            }
+            None => {
+                let (mob_t, mob_r) = (&self.mob_t[r.clone()], &self.mob_r[r]);
+                let lanes = |k: usize| {
+                    (
+                        F2::new(mob_t[k], mob_t[k + 1]),
+                        F2::new(mob_r[k], mob_r[k + 1]),
+                    )
+                };
+                let one = |k: usize| (mob_t[k], mob_r[k]);
+                self.apply_with::<K>(first, fx, fy, tau, lanes, one)
+            }
+        }
+    }
+
+    /// [`Velocities::apply`] with the mobilities (translational, rotational) of particles
+    /// first + k and first + k + 1 from `lanes(k)`, of first + k alone from `one(k)`.
+    #[inline(always)]
+    fn apply_with<K: PairKernel>(
+        &self,
+        first: usize,
+        fx: &mut [f64],
+        fy: &mut [f64],
+        tau: &mut [f64],
+        lanes: impl Fn(usize) -> (F2, F2),
+        one: impl Fn(usize) -> (f64, f64),
+    ) -> Fastest {
         let len = fx.len();
         let r = first..first + len;
         let (x, y, ux, uy) = (
             &self.cols.x[r.clone()],
             &self.cols.y[r.clone()],
             &self.cols.ux[r.clone()],
-            &self.cols.uy[r.clone()],
+            &self.cols.uy[r],
         );
-        let (mob_t, mob_r) = (&self.mob_t[r.clone()], &self.mob_r[r]);
         let (fy, tau) = (&mut fy[..len], &mut tau[..len]);
         let (flow, host) = (&self.flow, &self.host);
         // Two particles at a time in lanes (the velocities have the scalar form's bits): each
@@ -559,7 +641,7 @@ impl Velocities<'_> {
             let l = k + 1;
             let two = |c: &[f64]| F2::new(c[k], c[l]);
             let (hx, hy) = flow.velocity2(two(x), two(y));
-            let mob = two(mob_t);
+            let (mob, mob_r) = lanes(k);
             let (ex, ey) = (two(fx) * mob, two(fy) * mob);
             let (vx, vy) = (hx + ex, hy + ey);
             let e2 = ex * ex + ey * ey;
@@ -570,7 +652,7 @@ impl Velocities<'_> {
             // on the orientation, and this is the same number the formula gives for every
             // particle.
             let w = if K::TORQUES {
-                host.omega2(flow, two(ux), two(uy)) + two(tau) * two(mob_r)
+                host.omega2(flow, two(ux), two(uy)) + two(tau) * mob_r
             } else {
                 F2::splat(w_disk)
             };
@@ -591,7 +673,8 @@ impl Velocities<'_> {
         let mut check = c0 + c1;
         if k < len {
             let (hx, hy) = flow.velocity(x[k], y[k]);
-            let (ex, ey) = (fx[k] * mob_t[k], fy[k] * mob_t[k]);
+            let (mob_t, mob_r) = one(k);
+            let (ex, ey) = (fx[k] * mob_t, fy[k] * mob_t);
             fx[k] = hx + ex;
             fy[k] = hy + ey;
             let e2 = ex * ex + ey * ey;
@@ -599,7 +682,7 @@ impl Velocities<'_> {
                 (fastest, speed2) = (k, e2);
             }
             tau[k] = if K::TORQUES {
-                host.omega(flow, ux[k], uy[k]) + tau[k] * mob_r[k]
+                host.omega(flow, ux[k], uy[k]) + tau[k] * mob_r
             } else {
                 w_disk
             };
@@ -1071,7 +1154,7 @@ mod tests {
                 col(&mut next),
                 col(&mut next),
             );
-            let (mut mob_t, mob_r) = (
+            let (mut mob_t, mut mob_r) = (
                 col(&mut next).map(|m| m + 1.0),
                 col(&mut next).map(|m| m + 2.0),
             );
@@ -1095,7 +1178,31 @@ mod tests {
                 2 => forces[0] = [0.0; N],
                 _ => {}
             }
-            let diameter = [1.0; N];
+            // In half the cases two sizes, whose mobilities the loop chooses by diameter: the
+            // columns hold the same numbers, which the reference below reads.
+            let by_size = case / 4 % 2 == 1;
+            let diameter: [f64; N] = core::array::from_fn(|i| {
+                if by_size && (i * 7 + case) % 3 == 0 {
+                    1.4
+                } else {
+                    1.0
+                }
+            });
+            let (small_t, big_t) = (mob_t[0], mob_t[1]);
+            let mob_of = |d: f64| {
+                if d > 1.0 {
+                    (big_t, 2.9)
+                } else {
+                    (small_t, 2.2)
+                }
+            };
+            let sizes = by_size.then(|| TwoSizes::of(&diameter, mob_of).expect("two sizes"));
+            let sizes = sizes.as_ref();
+            if by_size {
+                for i in 0..N {
+                    (mob_t[i], mob_r[i]) = mob_of(diameter[i]);
+                }
+            }
             let angle = [0.0; N];
             let v = Velocities {
                 cols: Columns {
@@ -1108,6 +1215,7 @@ mod tests {
                 },
                 mob_t: &mob_t,
                 mob_r: &mob_r,
+                sizes,
                 flow,
                 host,
             };
@@ -1156,6 +1264,40 @@ mod tests {
                 assert!(got.check.is_finite());
             }
         }
+    }
+
+    /// Two sizes in either order, one size, and a third size (no choice by size then).
+    #[test]
+    fn two_sizes_are_found_in_any_order_and_a_third_one_refuses() {
+        let mob = |d: f64| (1.0 / d, 2.0 / d);
+        let two = TwoSizes {
+            small: 1.0,
+            small_mob: (1.0, 2.0),
+            big_mob: (1.0 / 1.4, 2.0 / 1.4),
+        };
+        for d in [
+            [1.0, 1.4, 1.0, 1.4],
+            [1.4, 1.4, 1.0, 1.0],
+            [1.4, 1.0, 1.4, 1.4],
+        ] {
+            assert_eq!(TwoSizes::of(&d, mob), Some(two), "{d:?}");
+        }
+        let one = TwoSizes::of(&[1.4; 3], mob).unwrap();
+        assert_eq!(
+            (one.small, one.small_mob, one.big_mob),
+            (1.4, mob(1.4), mob(1.4))
+        );
+        for d in [[1.0, 1.4, 1.2], [1.2, 1.0, 1.4], [1.0, 1.0, 0.5]] {
+            if d != [1.0, 1.0, 0.5] {
+                assert_eq!(TwoSizes::of(&d, mob), None, "{d:?}");
+            }
+        }
+        assert_eq!(
+            TwoSizes::of(&[1.0, 1.0, 0.5], mob).map(|t| t.small),
+            Some(0.5)
+        );
+        assert_eq!(TwoSizes::of(&[1.0, 1.4, 1.0, 0.5], mob), None);
+        assert_eq!(TwoSizes::of(&[], mob), None);
     }
 
     #[test]

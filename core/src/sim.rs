@@ -20,7 +20,7 @@ use crate::neighbours::{ListSettings, NeighbourList};
 use crate::observe::{
     ContactStats, Nematic, NoObserver, Pair, PairObserver, Sample, CROSSING_FRACTION,
 };
-use crate::parallel::{self, Executor, Fastest, PairLoop, Split, Velocities};
+use crate::parallel::{self, Executor, Fastest, PairLoop, Split, TwoSizes, Velocities};
 use crate::rotation::{rotate, rotate_columns, rotation_factors, turn_columns};
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
@@ -214,6 +214,9 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     cols: ColumnsMut<'a>,
     mob_t: &'a mut [f64],
     mob_r: &'a mut [f64],
+    /// The mobilities by diameter when there are at most two diameters (the velocity loop's
+    /// choice; the columns above are filled either way, for the implicit scheme and the rest).
+    sizes: Option<TwoSizes>,
     vx: &'a mut [f64],
     vy: &'a mut [f64],
     w: &'a mut [f64],
@@ -297,6 +300,7 @@ macro_rules! velocities {
             cols: $sim.cols.view(),
             mob_t: &*$sim.mob_t,
             mob_r: &*$sim.mob_r,
+            sizes: $sim.sizes.as_ref(),
             flow: $sim.flow,
             host: $sim.host,
         }
@@ -450,6 +454,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             mob_t[i] = m.translational;
             mob_r[i] = m.rotational;
         }
+        let sizes = TwoSizes::of(cols.diameter, |d| {
+            let m = Mobility::new(alpha, d);
+            (m.translational, m.rotational)
+        });
         let (cell_start, rest) = split(lists, layout.max_cells + 1);
         let (cell_members, rest) = split(rest, n);
         let (row_start, rest) = split(rest, n + 1);
@@ -500,6 +508,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             cols,
             mob_t,
             mob_r,
+            sizes,
             vx,
             vy,
             w,
@@ -1331,7 +1340,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             None => {
                 let vel = velocities!(self);
                 let (fx, fy, tau) = (&mut *self.vx, &mut *self.vy, &mut *self.w);
-                vel.apply::<K>(0, fx, fy, tau)
+                vel.apply_block::<K, AVX2>(0, fx, fy, tau)
             }
         };
         if !check.is_finite() {
