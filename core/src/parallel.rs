@@ -454,7 +454,8 @@ pub struct Velocities<'c> {
     pub mob_r: &'c [f64],
     /// With at most two diameters, their mobilities: the loop then chooses each particle's
     /// from its diameter, which the force loop has just read, instead of reading the mobility
-    /// columns (16 bytes per particle and step less from memory; the same numbers).
+    /// columns (16 bytes per particle and step less from memory for rods, 8 for disks, which
+    /// do not read the rotational one; the same numbers).
     pub sizes: Option<&'c TwoSizes>,
     pub flow: HostFlow,
     pub host: HostRotation,
