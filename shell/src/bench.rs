@@ -376,16 +376,17 @@ mod tests {
     }
 
     /// The cost over N is taken within rounds, against the family's smallest size whatever
-    /// order the sizes were timed in, and the spread counts a size cheaper than the smallest:
-    /// here the medians of the sizes alone would read 10, 30 and 30 (3x), the rounds' ratios
-    /// 1, 1.2 and 0.8.
+    /// order the sizes were timed in, and the spread counts a size cheaper than the smallest.
+    /// A slow stretch (3x) fell on N = 256 in rounds 2 and 3 and on the others in round 3
+    /// only: the medians of the sizes alone read 30, 12 and 8 (3.75x), the rounds' ratios
+    /// 1, 1.2 and 0.8 (1.5x).
     #[test]
     fn the_cost_over_n_is_taken_within_rounds_against_the_smallest_size() {
         let rows = [
             row("disks, Euler", 1, &[5.0, 5.0, 5.0]),
-            sized("rods", 4096, 1, &[12.0, 36.0, 36.0]),
+            sized("rods", 4096, 1, &[12.0, 12.0, 36.0]),
             sized("rods", 256, 1, &[10.0, 30.0, 30.0]),
-            sized("rods", 65536, 1, &[8.0, 24.0, 30.0]),
+            sized("rods", 65536, 1, &[8.0, 8.0, 24.0]),
             sized("rods", 256, 2, &[1.0, 1.0, 1.0]),
             sized("disks", 1024, 1, &[7.0, 7.0, 7.0]),
         ];
