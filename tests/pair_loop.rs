@@ -85,13 +85,15 @@ fn both_loops_and_the_switching_between_them_give_the_same_bits() {
                 switched = Some(u1);
             }
             // The switching run (the last): 196 unobserved steps in stretches of 3, each timing
-            // one stretch of each loop.
+            // one stretch of each loop; a step that rebuilt the list is not timed (at most b0
+            // of them), and the last timing may be unfinished.
             let u = switched.expect("the loop ran");
+            let timings = (196 - b0) / 6 - 1;
+            assert!(u.timings >= timings, "{what}: {b0} builds, {u:?}");
             assert!(
-                u.branches_steps >= 90 && u.lanes_steps >= 90,
+                u.branches_steps >= 3 * timings && u.lanes_steps >= 3 * timings,
                 "{what}: {u:?}"
             );
-            assert!(u.timings >= 30, "{what}: {u:?}");
         }
     }
 }

@@ -148,7 +148,9 @@ impl<K: PairKernel, S: Scheme> Engine for Tuned<'_, K, S> {
         let sim = &mut self.sim;
         self.tuner.steps(k, &mut |lanes, m| {
             sim.use_lanes(lanes);
-            Engine::steps(sim, m)
+            let builds = sim.list_builds();
+            Engine::steps(sim, m)?;
+            Ok(sim.list_builds() - builds)
         })
     }
     fn step_observed(&mut self) -> Result<Sample, Error> {

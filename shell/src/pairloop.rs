@@ -6,7 +6,13 @@
 //! differs between processors (README, Performance). `auto`, the default, therefore times both
 //! on the run itself, as HOOMD-blue's autotuner does for its kernels' launch parameters: a few
 //! alternated stretches of each at the start, again every few minutes, then the faster one.
-//! The timed stretches are steps of the run (nothing is repeated or thrown away).
+//! The timed stretches are steps of the run (nothing is repeated or thrown away), timed one step
+//! at a time. A step that rebuilt the neighbour list is run but not timed (as many as the timing
+//! has steps; after that they are timed): a build costs the same in either loop and is many
+//! steps' worth of time, so builds landing in one loop's stretches decided the choice rather than
+//! the loops' speeds. That happened at the start of runs from a random placement, where the list
+//! is rebuilt every few steps while the first overlaps open (the bench's rods at N = 65536 ran
+//! with branches, 2.2x slower, for it).
 //!
 //! Disks and the implicit scheme have one loop; the choice does not apply there.
 
@@ -117,13 +123,15 @@ impl LoopUse {
 /// Where `auto` is.
 #[derive(Clone, Debug)]
 enum Phase {
-    /// Timing: the stretch now running (its loop, steps done, time so far) and the finished
-    /// stretches' ns per particle-step of each loop.
+    /// Timing: the stretch now running (its loop, timed steps done, their time so far), the
+    /// finished stretches' ns per particle-step of each loop, and how many steps of this timing
+    /// went untimed for a build.
     Timing {
         lanes: bool,
         done: u64,
         elapsed: Duration,
         times: [Vec<f64>; 2],
+        untimed: u64,
     },
     /// Running the faster loop since then (the tuner's clock).
     Decided(Duration),
@@ -194,6 +202,7 @@ impl Tuner {
             done: 0,
             elapsed: Duration::ZERO,
             times: [Vec::new(), Vec::new()],
+            untimed: 0,
         }
     }
 
@@ -210,17 +219,19 @@ impl Tuner {
         }
     }
 
-    /// Runs `k` steps: `run(lanes, m)` runs m steps in the loop `lanes` says. Under `auto` the
-    /// steps are cut into timed stretches while a timing lasts. Stops at the first error.
+    /// Runs `k` steps: `run(lanes, m)` runs m steps in the loop `lanes` says and returns how
+    /// many times the neighbour list was built in them. Under `auto` the steps are timed one
+    /// at a time into stretches while a timing lasts. Stops at the first error.
     pub fn steps<E>(
         &mut self,
         mut k: u64,
-        run: &mut dyn FnMut(bool, u64) -> Result<(), E>,
+        run: &mut dyn FnMut(bool, u64) -> Result<u64, E>,
     ) -> Result<(), E> {
         let PairLoop::Auto(tuning) = self.asked else {
             self.count(k);
-            return run(self.lanes, k);
+            return run(self.lanes, k).map(drop);
         };
+        let rounds = tuning.rounds.max(1);
         while k > 0 {
             match &mut self.phase {
                 Phase::Decided(since) => {
@@ -229,31 +240,38 @@ impl Tuner {
                         continue;
                     }
                     self.count(k);
-                    return run(self.lanes, k);
+                    return run(self.lanes, k).map(drop);
                 }
                 Phase::Timing {
                     lanes,
                     done,
                     elapsed,
                     times,
+                    untimed,
                 } => {
-                    let m = k.min(self.probe - *done);
+                    // One step at a time, so that a build is left out with its step alone.
                     let t = self.clock.now();
-                    let result = run(*lanes, m);
-                    *elapsed += self.clock.now() - t;
-                    *done += m;
-                    k -= m;
+                    let result = run(*lanes, 1);
+                    let took = self.clock.now() - t;
+                    k -= 1;
                     let which = *lanes;
+                    let built = result.as_ref().is_ok_and(|&b| b > 0);
+                    if built && *untimed < 2 * rounds as u64 * self.probe {
+                        *untimed += 1;
+                    } else {
+                        *elapsed += took;
+                        *done += 1;
+                    }
                     if *done == self.probe {
                         let ns = elapsed.as_secs_f64() * 1e9 / (self.probe * self.n as u64) as f64;
                         times[usize::from(!which)].push(ns);
                         *lanes = !which;
                         (*done, *elapsed) = (0, Duration::ZERO);
                     }
-                    let finished = times[1].len() >= tuning.rounds.max(1);
+                    let finished = times[1].len() >= rounds;
                     let medians = finished.then(|| (median(&times[0]), median(&times[1])));
                     self.lanes = which;
-                    self.count(m);
+                    self.count(1);
                     result?;
                     if let Some((l, b)) = medians {
                         self.lanes = l <= b;
@@ -296,15 +314,30 @@ mod tests {
     /// Runs a tuner over a fake engine whose loops take `lanes_ns` and `branches_ns` per step
     /// on the tuner's clock; returns the tuner and each loop's steps as the engine saw them.
     fn drive(asked: PairLoop, calls: &[u64], lanes_ns: u64, branches_ns: u64) -> (Tuner, [u64; 2]) {
+        drive_building(asked, calls, (lanes_ns, branches_ns), &|_| None)
+    }
+
+    /// [`drive`], where the fake engine rebuilds its list at the steps (counted from 0) for
+    /// which `build` gives the build's cost in ns.
+    fn drive_building(
+        asked: PairLoop,
+        calls: &[u64],
+        (lanes_ns, branches_ns): (u64, u64),
+        build: &dyn Fn(u64) -> Option<u64>,
+    ) -> (Tuner, [u64; 2]) {
         let ns = std::rc::Rc::new(std::cell::Cell::new(0));
         let mut t = Tuner::new(asked, 1);
         t.clock = Clock::Fake(ns.clone());
         let mut seen = [0u64; 2];
         for &k in calls {
             t.steps::<()>(k, &mut |lanes, m| {
+                let first = seen[0] + seen[1];
                 seen[usize::from(!lanes)] += m;
                 ns.set(ns.get() + m * if lanes { lanes_ns } else { branches_ns });
-                Ok(())
+                let costs = (first..first + m).filter_map(build);
+                let (builds, cost) = costs.fold((0, 0), |(b, c), x| (b + 1, c + x));
+                ns.set(ns.get() + cost);
+                Ok(builds)
             })
             .unwrap();
         }
@@ -343,6 +376,47 @@ mod tests {
             assert_eq!(tl < tb, lanes_win, "{u:?}");
             assert_eq!(u.running, if lanes_win { "lanes" } else { "branches" });
         }
+    }
+
+    #[test]
+    fn a_step_with_a_list_build_is_run_but_not_timed() {
+        // Stretches of 7 steps, alternated from lanes: builds at steps 0 and 14 would fall into
+        // the first two lanes stretches, and at 1e6 ns each they would make the lanes (20000 ns
+        // a step) look slower than the branches (60000 ns) if they were timed.
+        let build = |step| [0, 14].contains(&step).then_some(1_000_000);
+        let (t, seen) = drive_building(
+            auto(7, Duration::from_secs(3600)),
+            &[200],
+            (20_000, 60_000),
+            &build,
+        );
+        let u = t.usage();
+        assert_eq!(seen[0] + seen[1], 200);
+        assert!(t.lanes(), "{u:?}");
+        // Only steps without a build were timed: the medians are the loops' own costs.
+        assert_eq!(u.last_timing, Some((20_000.0, 60_000.0)), "{u:?}");
+        // The two build steps went untimed, step 0 in lanes and step 14 (the 7th of the first
+        // branches stretch, steps 8 to 15): the branches ran three timed stretches of 7 and
+        // that one untimed step.
+        assert_eq!(seen[1], 22, "{u:?}");
+    }
+
+    #[test]
+    fn a_run_that_builds_every_step_is_timed_with_its_builds_after_the_untimed_ones() {
+        let (t, seen) = drive_building(
+            auto(3, Duration::from_secs(3600)),
+            &[1000],
+            (20_000, 60_000),
+            &|_| Some(5_000),
+        );
+        let u = t.usage();
+        assert_eq!(seen[0] + seen[1], 1000);
+        assert_eq!(u.timings, 1, "{u:?}");
+        // The timing's own length (2 x 3 stretches of 3) went untimed in lanes, then three
+        // stretches of each were timed, builds and all.
+        assert_eq!(seen[1], 9, "{u:?}");
+        assert_eq!(u.last_timing, Some((25_000.0, 65_000.0)), "{u:?}");
+        assert!(t.lanes());
     }
 
     #[test]
