@@ -23,6 +23,7 @@ fn run(dir: &std::path::Path, flow: &str) -> std::path::PathBuf {
             threads: Default::default(),
             isa: Default::default(),
             pair_loop: Default::default(),
+            checkpoint_every: None,
         },
     )
     .unwrap();

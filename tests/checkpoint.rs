@@ -9,6 +9,7 @@ use std::process::Command;
 use shearsim::checkpoint::Checkpoint;
 use shearsim::run::{resume, run_scene, RunOptions, Until};
 use shearsim::scene::Scene;
+use shearsim::trace::CHECKPOINT_TOPIC;
 use shearsim_tests::{shearsim_bin, temp_dir};
 
 const SCENE: &str = r#"
@@ -40,6 +41,7 @@ fn opts(out: &Path) -> RunOptions {
         threads: Default::default(),
         isa: Default::default(),
         pair_loop: Default::default(),
+        checkpoint_every: None,
     }
 }
 
@@ -110,6 +112,65 @@ fn stop_and_resume_equals_the_uninterrupted_run() {
     for (x, y) in tail.iter().zip(&expected) {
         assert_eq!(x, y, "message {} differs", x.0);
     }
+}
+
+/// A resume that writes its checkpoint files at another cadence (--checkpoint-every) traces on as
+/// the run never stopped (the embedded checkpoints keep the scene's cadence), and a run whose end
+/// is off its cadence leaves the final state in its checkpoint file.
+#[test]
+fn a_resume_at_another_checkpoint_cadence_traces_as_the_run_never_stopped() {
+    let dir = temp_dir("cadence");
+    let scene = Scene::from_toml(SCENE).unwrap();
+    let whole = run_scene(&scene, &opts(&dir.join("whole"))).unwrap();
+    // Files at 0, 400, ..., 4000: the end is on the cadence, nothing more.
+    assert_eq!(
+        (whole.checkpoints_written, whole.checkpoint_every),
+        (11, 400)
+    );
+
+    let mut half = scene.clone();
+    half.run.steps = Some(1900);
+    let first = run_scene(&half, &opts(&dir.join("split"))).unwrap();
+    // 0, 400, ..., 1600, and the end (1900), off the cadence.
+    assert_eq!(first.checkpoints_written, 6);
+    let ck = dir.join("split").join("checkpoint.ckpt");
+    assert_eq!(Checkpoint::read(&ck).unwrap().header.step, 1900);
+    let every = RunOptions {
+        checkpoint_every: Some(700),
+        ..opts(&dir.join("split"))
+    };
+    let resumed = resume(&ck, Some(Until::Steps(4000)), &every).unwrap();
+    assert_eq!(resumed.final_hash, whole.final_hash);
+    // 2100, 2800, 3500 and the end.
+    assert_eq!(
+        (resumed.checkpoints_written, resumed.checkpoint_every),
+        (4, 700)
+    );
+    assert_eq!(Checkpoint::read(&ck).unwrap().header.step, 4000);
+    let all = messages(&dir.join("whole/trace.mcap"));
+    let tail = messages(&dir.join("split/trace.from-1900.mcap"));
+    let expected: Vec<_> = all.iter().filter(|m| m.0 >= tail[0].0).cloned().collect();
+    let embedded =
+        |m: &[(u32, String, u64, Vec<u8>)]| m.iter().filter(|x| x.1 == CHECKPOINT_TOPIC).count();
+    // Embedded at 2400, 3200 and 4000 (every 2 x 400 steps), none at the files' cadence.
+    assert_eq!(embedded(&tail), 3);
+    assert_eq!(tail, expected);
+
+    // A cadence below 1 is refused before anything is written.
+    let bad = Command::new(shearsim_bin("release"))
+        .arg("resume")
+        .arg(&ck)
+        .args(["--checkpoint-every", "0", "--out"])
+        .arg(dir.join("bad"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("\"0\"") && err.contains("integers >= 1"),
+        "{err}"
+    );
+    assert!(!dir.join("bad").exists());
 }
 
 #[test]
@@ -372,6 +433,7 @@ fn an_interrupt_at_an_event_step_resumes_with_the_right_numbering() {
             distributions: None,
             sink: Some(&mut trace as &mut dyn Sink),
             checkpoint_file: Some(out.join("checkpoint.ckpt")),
+            checkpoint_every: None,
             interrupt: Some(&stop),
             progress: None,
             hash_at_end: true,

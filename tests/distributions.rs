@@ -33,6 +33,7 @@ fn opts(out: &std::path::Path) -> RunOptions {
         threads: Default::default(),
         isa: Default::default(),
         pair_loop: Default::default(),
+        checkpoint_every: None,
     }
 }
 

@@ -46,6 +46,7 @@ fn recorded(dir: &Path, seed: u64) -> std::path::PathBuf {
             threads: Default::default(),
             isa: Default::default(),
             pair_loop: Default::default(),
+            checkpoint_every: None,
         },
     )
     .unwrap();
@@ -242,6 +243,7 @@ fn dump_writes_the_state_at_a_step_as_a_resumable_checkpoint_and_csv() {
             threads: Default::default(),
             isa: Default::default(),
             pair_loop: Default::default(),
+            checkpoint_every: None,
         },
     )
     .unwrap();

@@ -2,7 +2,8 @@
 //! numbers, writes checkpoints, records state hashes and samples observables.
 //!
 //! Every event happens at the top of a step k and depends on k alone: a checkpoint file when
-//! k is a multiple of the checkpoint cadence, an embedded checkpoint every `in_trace` of those, a
+//! k is a multiple of the checkpoint cadence (and at the last step), an embedded checkpoint
+//! every `in_trace` of the scene's cadence, a
 //! state hash every `hash_every` samples and at the last step, a sample every `every` steps. So a
 //! run resumed from a checkpoint at step k emits, from k on, exactly the messages of the run that
 //! was never stopped (the checkpoint carries the averages and the next message number).
@@ -42,6 +43,10 @@ pub struct Drive<'a> {
     pub sink: Option<&'a mut dyn Sink>,
     /// Where checkpoint files go (None: no checkpoint files).
     pub checkpoint_file: Option<PathBuf>,
+    /// Steps between checkpoint files instead of the scene's cadence (resume
+    /// --checkpoint-every). The trace's embedded checkpoints keep the scene's, so the trace
+    /// stays that of the run never stopped.
+    pub checkpoint_every: Option<u64>,
     pub interrupt: Option<&'a AtomicBool>,
     pub progress: Option<&'a indicatif::ProgressBar>,
     /// Record the state hash at `until` even off the hash cadence (the end of a run; a replay
@@ -134,8 +139,13 @@ impl Drive<'_> {
         let scene = self.scene;
         let every = scene.sample_every();
         let hash_every = every.saturating_mul(scene.output.hash_every);
-        let ck_every = scene.checkpoint_every();
-        let embed_every = ck_every.saturating_mul(scene.checkpoint.in_trace);
+        let embed_every = scene
+            .checkpoint_every()
+            .saturating_mul(scene.checkpoint.in_trace);
+        let ck_every = self
+            .checkpoint_every
+            .unwrap_or_else(|| scene.checkpoint_every())
+            .max(1);
         let start = Instant::now();
         let k_start = e.header().step;
         let mut last_draw = start;
@@ -174,6 +184,14 @@ impl Drive<'_> {
                 }
             }
             if k >= self.until {
+                // The file holds the final state even when the end is off the cadence, so that
+                // a resume with a later end goes on from here.
+                if self.checkpoint_file.is_some() && !file_due {
+                    if let Err(m) = self.write_checkpoint(e, None, top_sequence) {
+                        break Stop::Failed(m);
+                    }
+                    written += 1;
+                }
                 break Stop::Completed;
             }
             if self.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {

@@ -263,6 +263,10 @@ struct ResumeArgs {
     /// Run to this total step count instead of the scene's end.
     #[arg(long, value_name = "N")]
     until_steps: Option<u64>,
+    /// Steps between checkpoint files in this resume [default: the run's checkpoint.every, in
+    /// the checkpoint's scene]. The trace's embedded checkpoints keep the run's cadence.
+    #[arg(long, value_name = "N", value_parser = parse_checkpoint_every)]
+    checkpoint_every: Option<u64>,
     /// Output directory [default: the checkpoint's directory]. The trace of the resumed stretch
     /// is trace.from-<step>.mcap there; summary.json and checkpoint.ckpt are updated.
     #[arg(long, value_name = "DIR")]
@@ -321,7 +325,17 @@ impl OutputFlags {
             threads: self.threads,
             isa: self.isa,
             pair_loop: self.pair_loop,
+            checkpoint_every: None,
         }
+    }
+}
+
+fn parse_checkpoint_every(s: &str) -> Result<u64, String> {
+    match s.parse::<u64>() {
+        Ok(k) if k >= 1 => Ok(k),
+        _ => Err(format!(
+            "{s:?} is not a checkpoint cadence: the allowed values are integers >= 1 (steps)"
+        )),
     }
 }
 
@@ -431,7 +445,10 @@ fn run_resume(a: ResumeArgs) -> Result<(), String> {
         (None, None) => None,
     };
     let out = a.out.clone().unwrap_or_else(|| directory_of(&a.checkpoint));
-    let opts = a.output.options(out);
+    let opts = RunOptions {
+        checkpoint_every: a.checkpoint_every,
+        ..a.output.options(out)
+    };
     let report = resume(&a.checkpoint, until, &opts).map_err(|e| e.to_string())?;
     let scene = shearsim::checkpoint::Checkpoint::read(&a.checkpoint)
         .and_then(|c| c.scene())

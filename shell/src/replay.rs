@@ -199,6 +199,7 @@ pub fn replay(
             distributions,
             sink: Some(&mut cmp),
             checkpoint_file: None,
+            checkpoint_every: None,
             interrupt: None,
             progress: None,
             hash_at_end: false,

@@ -38,6 +38,9 @@ pub struct RunOptions {
     pub isa: Isa,
     /// The rods' force loop (changes speed, never results).
     pub pair_loop: PairLoop,
+    /// Steps between checkpoint files instead of the scene's checkpoint.every (resume
+    /// --checkpoint-every; the trace's embedded checkpoints keep the scene's cadence).
+    pub checkpoint_every: Option<u64>,
 }
 
 /// What a finished run reports.
@@ -75,6 +78,9 @@ pub struct RunReport {
     pub averages: BTreeMap<String, (f64, f64)>,
     pub trace: Option<PathBuf>,
     pub checkpoint: Option<PathBuf>,
+    /// Checkpoint files this process wrote, and the steps between them.
+    pub checkpoints_written: u64,
+    pub checkpoint_every: u64,
     /// The distributions the scene asked for, normalised, with error bars.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub distributions: Option<serde_json::Value>,
@@ -362,6 +368,7 @@ fn execute(
         distributions,
         sink: trace.as_mut().map(|t| t as &mut dyn Sink),
         checkpoint_file: Some(checkpoint_file.clone()),
+        checkpoint_every: opts.checkpoint_every,
         interrupt: Some(&flag),
         progress: bar.as_ref(),
         hash_at_end: true,
@@ -465,6 +472,10 @@ fn execute(
         averages: est,
         trace: trace_path,
         checkpoint: Some(checkpoint_file),
+        checkpoints_written: driven.checkpoints_written,
+        checkpoint_every: opts
+            .checkpoint_every
+            .unwrap_or_else(|| scene.checkpoint_every()),
         distributions: distributions_json,
     };
     let json = serde_json::to_string_pretty(&report).expect("report serialises");
@@ -555,6 +566,15 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
         "final state hash: {} (step {}, strain {:.6})",
         r.final_hash, r.step, r.strain
     );
+    if let Some(c) = &r.checkpoint {
+        let _ = writeln!(
+            out,
+            "checkpoint: {} ({} written, every {} steps and at the end)",
+            c.display(),
+            r.checkpoints_written,
+            r.checkpoint_every
+        );
+    }
     if let Some(t) = &r.trace {
         let _ = writeln!(out, "trace: {}", t.display());
     }
