@@ -88,7 +88,7 @@ fn both_loops_and_the_switching_between_them_give_the_same_bits() {
             // one stretch of each loop; a step that rebuilt the list is not timed (at most b0
             // of them), and the last timing may be unfinished.
             let u = switched.expect("the loop ran");
-            let timings = (196 - b0) / 6 - 1;
+            let timings = (196u64.saturating_sub(b0) / 6).saturating_sub(1);
             assert!(u.timings >= timings, "{what}: {b0} builds, {u:?}");
             assert!(
                 u.branches_steps >= 3 * timings && u.lanes_steps >= 3 * timings,
