@@ -64,6 +64,8 @@ pub struct Driven {
     pub wall_seconds: f64,
     pub steps: u64,
     pub checkpoints_written: u64,
+    /// Steps between the checkpoint files.
+    pub checkpoint_every: u64,
 }
 
 /// A checkpoint of the engine's current state with the driver's state.
@@ -134,6 +136,13 @@ impl Drive<'_> {
             .map_err(|x| format!("cannot write checkpoint {}: {x}", path.display()))
     }
 
+    /// Steps between checkpoint files: [`Drive::checkpoint_every`], else the scene's.
+    fn file_every(&self) -> u64 {
+        self.checkpoint_every
+            .unwrap_or_else(|| self.scene.checkpoint_every())
+            .max(1)
+    }
+
     /// Runs the loop; `self.averages` holds the averages afterwards.
     pub fn run(&mut self, e: &mut dyn Engine) -> Driven {
         let scene = self.scene;
@@ -142,10 +151,7 @@ impl Drive<'_> {
         let embed_every = scene
             .checkpoint_every()
             .saturating_mul(scene.checkpoint.in_trace);
-        let ck_every = self
-            .checkpoint_every
-            .unwrap_or_else(|| scene.checkpoint_every())
-            .max(1);
+        let ck_every = self.file_every();
         let start = Instant::now();
         let k_start = e.header().step;
         let mut last_draw = start;
@@ -284,6 +290,7 @@ impl Drive<'_> {
             wall_seconds: start.elapsed().as_secs_f64(),
             steps: e.header().step - k_start,
             checkpoints_written: written,
+            checkpoint_every: self.file_every(),
         }
     }
 }

@@ -473,9 +473,7 @@ fn execute(
         trace: trace_path,
         checkpoint: Some(checkpoint_file),
         checkpoints_written: driven.checkpoints_written,
-        checkpoint_every: opts
-            .checkpoint_every
-            .unwrap_or_else(|| scene.checkpoint_every()),
+        checkpoint_every: driven.checkpoint_every,
         distributions: distributions_json,
     };
     let json = serde_json::to_string_pretty(&report).expect("report serialises");
