@@ -232,6 +232,70 @@ fn a_run_writes_a_complete_trace_and_summary() {
         .any(|a| a.name == "scene.toml"));
 }
 
+/// The run's time breakdown (stdout and summary.json): the steps split as the driver's cadence
+/// splits them, every part counted once (the parts and the rest add up to the wall time), and
+/// nothing booked to a trace that is not written.
+#[test]
+fn a_run_says_where_its_time_went() {
+    let dir = temp_dir("time-spent");
+    let scene = dir.join("good.toml");
+    std::fs::write(&scene, GOOD).unwrap();
+    for traced in [true, false] {
+        let out_dir = dir.join(format!("out-{traced}"));
+        let args: &[&str] = if traced {
+            &["run"]
+        } else {
+            &["run", "--no-trace"]
+        };
+        let out = shearsim(args, &scene, &out_dir);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        // 450 steps sampled every 100: steps 0, 100, ..., 400 are observed.
+        assert!(
+            stdout.contains("time: steps ") && stdout.contains("(445 unobserved, "),
+            "{stdout}"
+        );
+        assert!(stdout.contains("; 5 observed, "), "{stdout}");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+                .unwrap();
+        let t = &summary["time"];
+        assert_eq!(t["unobserved_steps"], 445, "{t}");
+        assert_eq!(t["observed_steps"], 5, "{t}");
+        let part = |k: &str| t[k].as_f64().unwrap_or_else(|| panic!("{k} in {t}"));
+        let parts = [
+            "steps_seconds",
+            "observed_seconds",
+            "trace_seconds",
+            "checkpoints_seconds",
+            "hashes_seconds",
+            "other_seconds",
+        ];
+        assert!(parts.iter().all(|k| part(k) >= 0.0), "{t}");
+        let sum: f64 = parts.iter().map(|k| part(k)).sum();
+        let wall = summary["wall_seconds"].as_f64().unwrap();
+        assert!(
+            (sum - wall).abs() <= 1e-9 * wall.max(1.0),
+            "{sum} against {wall}: {t}"
+        );
+        assert!(
+            part("steps_seconds") > 0.0 && part("observed_seconds") > 0.0,
+            "{t}"
+        );
+        assert!(summary["checkpoints_written"].as_u64().unwrap() > 0);
+        assert!(part("checkpoints_seconds") > 0.0, "{t}");
+        if traced {
+            assert!(part("trace_seconds") > 0.0, "{t}");
+        } else {
+            assert_eq!(part("trace_seconds"), 0.0, "no trace, no trace time: {t}");
+        }
+    }
+}
+
 #[test]
 fn existing_results_are_not_replaced_without_force() {
     let dir = temp_dir("no-clobber");

@@ -54,6 +54,61 @@ pub struct Drive<'a> {
     pub hash_at_end: bool,
 }
 
+/// Where a drive's wall time went, in seconds (LAMMPS prints the like at the end of a run).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct TimeSpent {
+    /// The steps without observables, and how many.
+    pub steps_seconds: f64,
+    pub unobserved_steps: u64,
+    /// The steps that sample the observables (and the distributions), with the samples.
+    pub observed_seconds: f64,
+    pub observed_steps: u64,
+    /// The samples' and hashes' messages into the trace (encoding, compression, writes).
+    pub trace_seconds: f64,
+    /// Checkpoints: their bytes, the files (written and synced) and the copies in the trace.
+    pub checkpoints_seconds: f64,
+    /// The state hashes.
+    pub hashes_seconds: f64,
+    /// The rest of the loop (the progress bar, the loop itself): the wall time less the others.
+    pub other_seconds: f64,
+}
+
+impl TimeSpent {
+    /// Adds the time `f` takes to `*to`.
+    fn add<T>(to: &mut f64, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = f();
+        *to += t.elapsed().as_secs_f64();
+        out
+    }
+
+    /// One line for the end of a run: each part's share of `wall` seconds, and an observed
+    /// step against an unobserved one.
+    pub fn describe(&self, wall: f64) -> String {
+        let pc = |x: f64| 100.0 * x / wall.max(f64::MIN_POSITIVE);
+        let each = |t: f64, k: u64| {
+            if k == 0 {
+                "none".to_string()
+            } else {
+                format!("{:.1} us each", t * 1e6 / k as f64)
+            }
+        };
+        format!(
+            "steps {:.1}% ({} unobserved, {}; {} observed, {}), trace {:.1}%, checkpoints {:.1}%, \
+             state hashes {:.1}%, other {:.1}%",
+            pc(self.steps_seconds + self.observed_seconds),
+            self.unobserved_steps,
+            each(self.steps_seconds, self.unobserved_steps),
+            self.observed_steps,
+            each(self.observed_seconds, self.observed_steps),
+            pc(self.trace_seconds),
+            pc(self.checkpoints_seconds),
+            pc(self.hashes_seconds),
+            pc(self.other_seconds)
+        )
+    }
+}
+
 /// What a drive did.
 #[derive(Clone, Debug)]
 pub struct Driven {
@@ -62,6 +117,7 @@ pub struct Driven {
     /// the numbering a checkpoint of the final state must carry.
     pub sequence_at_stop: u32,
     pub wall_seconds: f64,
+    pub time: TimeSpent,
     pub steps: u64,
     pub checkpoints_written: u64,
     /// Steps between the checkpoint files.
@@ -136,6 +192,20 @@ impl Drive<'_> {
             .map_err(|x| format!("cannot write checkpoint {}: {x}", path.display()))
     }
 
+    /// Puts `messages` into the trace, if there is one, timed as the trace's.
+    fn timed_put(
+        &mut self,
+        spent: &mut TimeSpent,
+        messages: Vec<crate::trace::Message>,
+    ) -> Result<(), String> {
+        if self.sink.is_none() {
+            return Ok(());
+        }
+        TimeSpent::add(&mut spent.trace_seconds, || {
+            messages.into_iter().try_for_each(|m| self.put(m))
+        })
+    }
+
     /// Steps between checkpoint files: [`Drive::checkpoint_every`], else the scene's.
     fn file_every(&self) -> u64 {
         self.checkpoint_every
@@ -156,6 +226,7 @@ impl Drive<'_> {
         let k_start = e.header().step;
         let mut last_draw = start;
         let mut written = 0;
+        let mut spent = TimeSpent::default();
         let mut top_sequence;
         let stop = loop {
             let k = e.header().step;
@@ -163,29 +234,33 @@ impl Drive<'_> {
             let file_due = self.checkpoint_file.is_some() && k % ck_every == 0;
             let embed_due = self.sink.is_some() && embed_every > 0 && k % embed_every == 0;
             if file_due || embed_due {
-                let bytes = checkpoint_of(
-                    e,
-                    self.scene_toml,
-                    &self.averages,
-                    self.distributions.as_ref(),
-                    self.sequence(),
-                )
-                .to_bytes();
-                if file_due {
-                    if let Err(m) = self.write_checkpoint(e, Some(&bytes), top_sequence) {
-                        break Stop::Failed(m);
+                let done = TimeSpent::add(&mut spent.checkpoints_seconds, || {
+                    let bytes = checkpoint_of(
+                        e,
+                        self.scene_toml,
+                        &self.averages,
+                        self.distributions.as_ref(),
+                        self.sequence(),
+                    )
+                    .to_bytes();
+                    if file_due {
+                        self.write_checkpoint(e, Some(&bytes), top_sequence)?;
+                        written += 1;
                     }
-                    written += 1;
-                }
-                if embed_due {
-                    if let Err(m) = self.put(checkpoint_message(e.header().time, bytes)) {
-                        break Stop::Failed(m);
+                    if embed_due {
+                        self.put(checkpoint_message(e.header().time, bytes))?;
                     }
+                    Ok(())
+                });
+                if let Err(m) = done {
+                    break Stop::Failed(m);
                 }
             }
             if k % hash_every == 0 || (self.hash_at_end && k == self.until) {
                 let h = *e.header();
-                if let Err(m) = self.put(hash_message(h.step, h.strain, h.time, e.state_hash())) {
+                let hash = TimeSpent::add(&mut spent.hashes_seconds, || e.state_hash());
+                let message = hash_message(h.step, h.strain, h.time, hash);
+                if let Err(m) = self.timed_put(&mut spent, vec![message]) {
                     break Stop::Failed(m);
                 }
             }
@@ -193,7 +268,10 @@ impl Drive<'_> {
                 // The file holds the final state even when the end is off the cadence, so that
                 // a resume with a later end goes on from here.
                 if self.checkpoint_file.is_some() && !file_due {
-                    if let Err(m) = self.write_checkpoint(e, None, top_sequence) {
+                    let saved = TimeSpent::add(&mut spent.checkpoints_seconds, || {
+                        self.write_checkpoint(e, None, top_sequence)
+                    });
+                    if let Err(m) = saved {
                         break Stop::Failed(m);
                     }
                     written += 1;
@@ -201,19 +279,24 @@ impl Drive<'_> {
                 break Stop::Completed;
             }
             if self.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
-                break match self.write_checkpoint(e, None, top_sequence) {
+                let saved = TimeSpent::add(&mut spent.checkpoints_seconds, || {
+                    self.write_checkpoint(e, None, top_sequence)
+                });
+                break match saved {
                     Ok(()) => Stop::Interrupted(k),
                     Err(m) => Stop::Failed(m),
                 };
             }
             let stepped = if k % every == 0 {
-                match self.distributions.as_mut() {
-                    Some(d) => d.sample(e),
-                    None => e.step_observed(),
-                }
-                .map(|s| {
-                    let rotation = self.averages.push(&s);
-                    sample_messages(&s, rotation)
+                TimeSpent::add(&mut spent.observed_seconds, || {
+                    match self.distributions.as_mut() {
+                        Some(d) => d.sample(e),
+                        None => e.step_observed(),
+                    }
+                    .map(|s| {
+                        let rotation = self.averages.push(&s);
+                        sample_messages(&s, rotation)
+                    })
                 })
             } else {
                 let mut next = self.until;
@@ -222,21 +305,27 @@ impl Drive<'_> {
                         next = next.min((q + 1).saturating_mul(c));
                     }
                 }
-                e.steps((next - k).min(4096)).map(|()| Vec::new())
+                let batch = (next - k).min(4096);
+                TimeSpent::add(&mut spent.steps_seconds, || e.steps(batch)).map(|()| Vec::new())
             };
+            // The steps done, also by a batch that failed part way.
+            let done = e.header().step - k;
+            if k % every == 0 {
+                spent.observed_steps += done;
+            } else {
+                spent.unobserved_steps += done;
+            }
             match stepped {
                 Ok(messages) => {
-                    for m in messages {
-                        if let Err(m) = self.put(m) {
-                            return self.finish(
-                                Stop::Failed(m),
-                                start,
-                                e,
-                                k_start,
-                                written,
-                                top_sequence,
-                            );
-                        }
+                    if let Err(m) = self.timed_put(&mut spent, messages) {
+                        return self.finish(
+                            Stop::Failed(m),
+                            (start, spent),
+                            e,
+                            k_start,
+                            written,
+                            top_sequence,
+                        );
                     }
                 }
                 Err(x) => {
@@ -272,22 +361,30 @@ impl Drive<'_> {
                 }
             }
         };
-        self.finish(stop, start, e, k_start, written, top_sequence)
+        self.finish(stop, (start, spent), e, k_start, written, top_sequence)
     }
 
     fn finish(
         &self,
         stop: Stop,
-        start: Instant,
+        (start, mut time): (Instant, TimeSpent),
         e: &dyn Engine,
         k_start: u64,
         written: u64,
         sequence_at_stop: u32,
     ) -> Driven {
+        let wall_seconds = start.elapsed().as_secs_f64();
+        let parts = time.steps_seconds
+            + time.observed_seconds
+            + time.trace_seconds
+            + time.checkpoints_seconds
+            + time.hashes_seconds;
+        time.other_seconds = (wall_seconds - parts).max(0.0);
         Driven {
             stop,
             sequence_at_stop,
-            wall_seconds: start.elapsed().as_secs_f64(),
+            wall_seconds,
+            time,
             steps: e.header().step - k_start,
             checkpoints_written: written,
             checkpoint_every: self.file_every(),

@@ -13,7 +13,7 @@ use std::sync::{Arc, OnceLock};
 
 use crate::checkpoint::Checkpoint;
 use crate::distributions::Distributions;
-use crate::driver::{Drive, Stop};
+use crate::driver::{Drive, Stop, TimeSpent};
 use crate::engine::{explain, with_engine, Buffers, Engine, Start};
 use crate::isa::Isa;
 use crate::pairloop::{LoopUse, PairLoop};
@@ -55,6 +55,8 @@ pub struct RunReport {
     /// complete, interrupted or stopped, with the reason.
     pub status: String,
     pub wall_seconds: f64,
+    /// Where the run loop's wall time went.
+    pub time: TimeSpent,
     pub steps_per_second: f64,
     pub ns_per_particle_step: f64,
     pub particle_steps_per_second: f64,
@@ -435,6 +437,7 @@ fn execute(
         strain,
         status: status.clone(),
         wall_seconds: driven.wall_seconds,
+        time: driven.time,
         steps_per_second: steps as f64 / driven.wall_seconds,
         ns_per_particle_step: driven.wall_seconds * 1e9 / (steps as f64 * n as f64),
         particle_steps_per_second: steps as f64 * n as f64 / driven.wall_seconds,
@@ -550,6 +553,7 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s ({} thread{}, {})",
         r.steps, r.wall_seconds, r.steps_per_second, r.ns_per_particle_step, r.particle_steps_per_second,
         r.threads, if r.threads == 1 { "" } else { "s" }, r.isa);
+    let _ = writeln!(out, "time: {}", r.time.describe(r.wall_seconds));
     if let Some(u) = &r.pair_loop {
         let _ = writeln!(out, "rods' pair loop: {}", u.describe());
     }
