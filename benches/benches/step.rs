@@ -1,4 +1,4 @@
-//! One full step per scene kind, the pair kernels, the neighbour-list rebuild, the observers and
+//! One full step per scene kind and per fixture scene, the pair kernels, the neighbour-list rebuild, the observers and
 //! the threaded pair loop, reported per particle-step (or per pair).
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
@@ -214,5 +214,33 @@ fn kernels(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, steps, kernels, rebuild, observers, threads);
+/// One unobserved step of every scene in fixtures/scenes (each integrator, flow and shape the
+/// fixtures use), after 500 steps from its start: particle-steps per second.
+fn scenes(c: &mut Criterion) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../fixtures/scenes");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    let mut g = c.benchmark_group("scene_step");
+    for path in files {
+        let s = Scene::from_file(&path).unwrap();
+        let n = s.particles.n;
+        // About 1e5 particle-steps per iteration.
+        let k = (100_000 / n as u64).max(1);
+        g.throughput(Throughput::Elements(n as u64 * k));
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        let mut bufs = Buffers::for_scene(&s).unwrap();
+        with_engine(&s, &mut bufs, Start::Fresh, |e| {
+            e.steps(500).unwrap();
+            g.bench_function(name, |b| b.iter(|| e.steps(k).unwrap()));
+        })
+        .unwrap();
+    }
+    g.finish();
+}
+
+criterion_group!(benches, steps, scenes, kernels, rebuild, observers, threads);
 criterion_main!(benches);
