@@ -56,17 +56,23 @@ impl LeesEdwards {
     pub fn separation(&self, xi: f64, yi: f64, xj: f64, yj: f64) -> (f64, f64) {
         let mut dx = xj - xi;
         let mut dy = yj - yi;
-        if dy > self.half_ly {
-            dy -= self.ly;
-            dx -= self.shift;
-        } else if dy < -self.half_ly {
-            dy += self.ly;
-            dx += self.shift;
+        // One test per side on the common path, |d| within half the side; the sign only for the
+        // few pairs across the boundary. The same images as d > L/2 and d < -L/2 tested apart.
+        if dy.abs() > self.half_ly {
+            if dy > 0.0 {
+                dy -= self.ly;
+                dx -= self.shift;
+            } else {
+                dy += self.ly;
+                dx += self.shift;
+            }
         }
-        if dx > self.half_lx {
-            dx -= self.lx;
-        } else if dx < -self.half_lx {
-            dx += self.lx;
+        if dx.abs() > self.half_lx {
+            if dx > 0.0 {
+                dx -= self.lx;
+            } else {
+                dx += self.lx;
+            }
         }
         (dx, dy)
     }
