@@ -1,5 +1,5 @@
-//! One full step per scene kind and per fixture scene, the pair kernels, the neighbour-list rebuild, the observers and
-//! the threaded pair loop, reported per particle-step (or per pair).
+//! One full step per scene kind and per fixture scene, the pair kernels, the neighbour-list
+//! rebuild, the observers and the threaded pair loop, reported per particle-step (or per pair).
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use glam::DVec2;

@@ -192,6 +192,18 @@ impl Drive<'_> {
             .map_err(|x| format!("cannot write checkpoint {}: {x}", path.display()))
     }
 
+    /// [`Drive::write_checkpoint`] of the current state, timed as the checkpoints'.
+    fn save_state(
+        &self,
+        spent: &mut TimeSpent,
+        e: &dyn Engine,
+        sequence: u32,
+    ) -> Result<(), String> {
+        TimeSpent::add(&mut spent.checkpoints_seconds, || {
+            self.write_checkpoint(e, None, sequence)
+        })
+    }
+
     /// Puts `messages` into the trace, if there is one, timed as the trace's.
     fn timed_put(
         &mut self,
@@ -268,10 +280,7 @@ impl Drive<'_> {
                 // The file holds the final state even when the end is off the cadence, so that
                 // a resume with a later end goes on from here.
                 if self.checkpoint_file.is_some() && !file_due {
-                    let saved = TimeSpent::add(&mut spent.checkpoints_seconds, || {
-                        self.write_checkpoint(e, None, top_sequence)
-                    });
-                    if let Err(m) = saved {
+                    if let Err(m) = self.save_state(&mut spent, e, top_sequence) {
                         break Stop::Failed(m);
                     }
                     written += 1;
@@ -279,15 +288,13 @@ impl Drive<'_> {
                 break Stop::Completed;
             }
             if self.interrupt.is_some_and(|f| f.load(Ordering::Relaxed)) {
-                let saved = TimeSpent::add(&mut spent.checkpoints_seconds, || {
-                    self.write_checkpoint(e, None, top_sequence)
-                });
-                break match saved {
+                break match self.save_state(&mut spent, e, top_sequence) {
                     Ok(()) => Stop::Interrupted(k),
                     Err(m) => Stop::Failed(m),
                 };
             }
-            let stepped = if k % every == 0 {
+            let observed = k % every == 0;
+            let stepped = if observed {
                 TimeSpent::add(&mut spent.observed_seconds, || {
                     match self.distributions.as_mut() {
                         Some(d) => d.sample(e),
@@ -310,7 +317,7 @@ impl Drive<'_> {
             };
             // The steps done, also by a batch that failed part way.
             let done = e.header().step - k;
-            if k % every == 0 {
+            if observed {
                 spent.observed_steps += done;
             } else {
                 spent.unobserved_steps += done;
@@ -338,7 +345,7 @@ impl Drive<'_> {
                     } else {
                         self.sequence()
                     };
-                    let saved = self.write_checkpoint(e, None, sequence);
+                    let saved = self.save_state(&mut spent, e, sequence);
                     break Stop::Failed(match saved {
                         Ok(()) if self.checkpoint_file.is_some() => {
                             written += 1;
