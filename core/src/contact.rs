@@ -11,8 +11,10 @@
 
 use glam::DVec2;
 
-use crate::lanes::F2;
-use crate::spine_distance::{closest_separation, spine_closest_points, spine_closest_points2};
+use crate::lanes::{LaneMask, Lanes, F2};
+use crate::spine_distance::{
+    closest_separation, spine_closest_points, spine_closest_points_in_lanes,
+};
 use crate::K_E;
 
 /// Spine distances at or below this fraction of d count as crossed spines (or coincident centres):
@@ -108,64 +110,74 @@ impl Touch {
     }
 }
 
-/// Two listed pairs, one per lane: the minimum-image vector from i to j, the orientations and
-/// the diameters.
+/// Listed pairs, one per lane ([`Lanes::N`] of them; two in [`F2`]): the minimum-image vector
+/// from i to j, the orientations and the diameters.
 #[derive(Clone, Copy)]
-pub struct PairLanes {
-    pub dx: F2,
-    pub dy: F2,
-    pub uix: F2,
-    pub uiy: F2,
-    pub ujx: F2,
-    pub ujy: F2,
-    pub di: F2,
-    pub dj: F2,
+pub struct PairLanes<L: Lanes = F2> {
+    pub dx: L,
+    pub dy: L,
+    pub uix: L,
+    pub uiy: L,
+    pub ujx: L,
+    pub ujy: L,
+    pub di: L,
+    pub dj: L,
 }
 
-/// The two contacts of a lane evaluation: force (fx, fy), torques, r (infinity where the pair
-/// does not touch), d and the arm of i.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn contacts2(fx: F2, fy: F2, ti: F2, tj: F2, r: F2, d: F2, ax: F2, ay: F2) -> [Contact; 2] {
-    let lane = |k: usize| {
-        let pick = |v: F2| if k == 0 { v.lanes().0 } else { v.lanes().1 };
+/// The contacts of a lane evaluation: force (fx, fy), torques, r (infinity where the pair does
+/// not touch), d and the arm of i, one pair per lane.
+#[derive(Clone, Copy)]
+pub struct LaneContacts<L: Lanes = F2> {
+    fx: L,
+    fy: L,
+    torque_i: L,
+    torque_j: L,
+    r: L,
+    d: L,
+    ax: L,
+    ay: L,
+}
+
+impl<L: Lanes> LaneContacts<L> {
+    /// The contact of lane `k` (below [`Lanes::N`]).
+    #[inline(always)]
+    pub fn get(&self, k: usize) -> Contact {
         Contact {
-            force: DVec2::new(pick(fx), pick(fy)),
-            torque_i: pick(ti),
-            torque_j: pick(tj),
-            r: pick(r),
-            d: pick(d),
-            arm_i: DVec2::new(pick(ax), pick(ay)),
+            force: DVec2::new(self.fx.lane(k), self.fy.lane(k)),
+            torque_i: self.torque_i.lane(k),
+            torque_j: self.torque_j.lane(k),
+            r: self.r.lane(k),
+            d: self.d.lane(k),
+            arm_i: DVec2::new(self.ax.lane(k), self.ay.lane(k)),
         }
-    };
-    [lane(0), lane(1)]
+    }
 }
 
-/// Two listed pairs before their forces, one per lane: the lane form of [`Touch`] (the
-/// separation w of the closest points, its square, d and both arms), the first stage of
+/// Listed pairs before their forces, one per lane: the lane form of [`Touch`] (the separation
+/// w of the closest points, its square, d and both arms), the first stage of
 /// [`PairKernel::listed2`] for a kernel in [`PairKernel::LANES`].
 #[derive(Clone, Copy)]
-pub struct LaneTouch {
-    pub wx: F2,
-    pub wy: F2,
-    pub r2: F2,
-    pub d: F2,
-    pub ax: F2,
-    pub ay: F2,
-    pub ajx: F2,
-    pub ajy: F2,
+pub struct LaneTouch<L: Lanes = F2> {
+    pub wx: L,
+    pub wy: L,
+    pub r2: L,
+    pub d: L,
+    pub ax: L,
+    pub ay: L,
+    pub ajx: L,
+    pub ajy: L,
 }
 
-impl LaneTouch {
-    /// Two pairs that do not touch (r = infinity, d = 1; also a batch's unused places).
+impl<L: Lanes> LaneTouch<L> {
+    /// Pairs that do not touch (r = infinity, d = 1; also a batch's unused places).
     #[inline(always)]
-    pub fn apart() -> LaneTouch {
-        let z = F2::splat(0.0);
+    pub fn apart() -> LaneTouch<L> {
+        let z = L::splat(0.0);
         LaneTouch {
             wx: z,
             wy: z,
-            r2: F2::splat(f64::INFINITY),
-            d: F2::splat(1.0),
+            r2: L::splat(f64::INFINITY),
+            d: L::splat(1.0),
             ax: z,
             ay: z,
             ajx: z,
@@ -173,37 +185,37 @@ impl LaneTouch {
         }
     }
 
-    /// The two contacts: the second stage, with every test a lane mask (zero force and
-    /// torques, r = infinity, where the pair does not touch).
+    /// The contacts: the second stage, with every test a lane mask (zero force and torques,
+    /// r = infinity, where the pair does not touch).
     #[inline(always)]
-    pub fn contacts(&self) -> [Contact; 2] {
+    pub fn contacts(&self) -> LaneContacts<L> {
         let (wx, wy, d) = (self.wx, self.wy, self.d);
         let touching = self.r2.ge(d * d).complement();
         let r = self.r2.sqrt();
-        let pushes = touching.and(r.le(F2::splat(CROSSING_FRACTION) * d).complement());
-        let k = push2(r, d);
-        let zero = F2::splat(0.0);
+        let pushes = touching.and(r.le(L::splat(CROSSING_FRACTION) * d).complement());
+        let k = push_in_lanes(r, d);
+        let zero = L::splat(0.0);
         let (fx, fy) = (wx * k, wy * k);
         let torque_i = self.ax * fy - self.ay * fx;
         let torque_j = self.ajy * fx - self.ajx * fy;
-        let keep = |v: F2| F2::select(pushes, v, zero);
-        contacts2(
-            keep(fx),
-            keep(fy),
-            keep(torque_i),
-            keep(torque_j),
-            F2::select(touching, r, F2::splat(f64::INFINITY)),
+        let keep = |v: L| L::select(pushes, v, zero);
+        LaneContacts {
+            fx: keep(fx),
+            fy: keep(fy),
+            torque_i: keep(torque_i),
+            torque_j: keep(torque_j),
+            r: L::select(touching, r, L::splat(f64::INFINITY)),
             d,
-            self.ax,
-            self.ay,
-        )
+            ax: self.ax,
+            ay: self.ay,
+        }
     }
 }
 
-/// [`push`] in two lanes.
+/// [`push`] in lanes.
 #[inline(always)]
-fn push2(r: F2, d: F2) -> F2 {
-    F2::splat(K_E) * (d - r) / (d * d * r)
+fn push_in_lanes<L: Lanes>(r: L, d: L) -> L {
+    L::splat(K_E) * (d - r) / (d * d * r)
 }
 
 /// A pair interaction of the 2D engine. `dr` is the minimum-image vector from i to j.
@@ -262,10 +274,11 @@ pub trait PairKernel: Copy + Sync {
         None
     }
     /// The first stage of [`PairKernel::listed2`] for a kernel that is [`PairKernel::LANES`]:
-    /// the closest points of two listed pairs, one per lane ([`LaneTouch::contacts`] is the
-    /// second stage). Pairs that do not touch where the kernel does not evaluate in lanes.
+    /// the closest points of listed pairs, one per lane, in lanes of any width
+    /// ([`LaneTouch::contacts`] is the second stage). Pairs that do not touch where the kernel
+    /// does not evaluate in lanes.
     #[inline(always)]
-    fn touch2(&self, _p: &PairLanes) -> LaneTouch {
+    fn touch_lanes<L: Lanes>(&self, _p: &PairLanes<L>) -> LaneTouch<L> {
         LaneTouch::apart()
     }
     /// Two listed pairs, one per lane, for a kernel that is [`PairKernel::LANES`]: for each, the
@@ -275,7 +288,8 @@ pub trait PairKernel: Copy + Sync {
     /// evaluated in lanes and get zero force here.
     #[inline(always)]
     fn listed2(&self, p: &PairLanes) -> [Contact; 2] {
-        self.touch2(p).contacts()
+        let c = self.touch_lanes(p).contacts();
+        [c.get(0), c.get(1)]
     }
 }
 
@@ -430,12 +444,12 @@ impl PairKernel for SpherocylinderLanes {
     /// chooses away what the branches would skip. The same operations as the scalar kernel,
     /// lane by lane.
     #[inline(always)]
-    fn touch2(&self, p: &PairLanes) -> LaneTouch {
-        let d = F2::splat(0.5) * (p.di + p.dj);
-        let half_alpha = F2::splat(self.rods.half_alpha);
+    fn touch_lanes<L: Lanes>(&self, p: &PairLanes<L>) -> LaneTouch<L> {
+        let d = L::splat(0.5) * (p.di + p.dj);
+        let half_alpha = L::splat(self.rods.half_alpha);
         let (hi, hj) = (half_alpha * p.di, half_alpha * p.dj);
         let (dx, dy) = (p.dx, p.dy);
-        let (s, t) = spine_closest_points2(dx, dy, p.uix, p.uiy, hi, p.ujx, p.ujy, hj);
+        let (s, t) = spine_closest_points_in_lanes(dx, dy, p.uix, p.uiy, hi, p.ujx, p.ujy, hj);
         let wx = p.uix * s - dx - p.ujx * t;
         let wy = p.uiy * s - dy - p.ujy * t;
         LaneTouch {
@@ -590,25 +604,27 @@ mod tests {
     /// One listed pair: offset, orientations, diameters.
     type Case = (DVec2, DVec2, DVec2, f64, f64);
 
-    /// Checks [`PairKernel::listed2`] against [`PairKernel::contact`] on every case, each in
-    /// both lanes (paired with the next case): the same bits where `contact` gives a contact,
-    /// zero force and torques with r >= d where it does not. Returns (touching, apart).
-    fn lanes_match_contact<K: PairKernel>(k: K, cases: &[Case]) -> (usize, usize) {
+    /// Checks the lane evaluation in `L` ([`PairKernel::touch_lanes`], [`LaneTouch::contacts`])
+    /// against [`PairKernel::contact`] on every case, each in every lane (beside the next
+    /// cases): the same bits where `contact` gives a contact, zero force and torques with
+    /// r >= d where it does not. Returns (touching, apart).
+    fn lanes_match_contact<L: Lanes, K: PairKernel>(k: K, cases: &[Case]) -> (usize, usize) {
         let (mut touching, mut apart) = (0, 0);
         for m in 0..cases.len() {
-            let other = cases[(m + 1) % cases.len()];
-            for (lane, (a, b)) in [(0, (cases[m], other)), (1, (other, cases[m]))] {
-                let lanes = PairLanes {
-                    dx: F2::new(a.0.x, b.0.x),
-                    dy: F2::new(a.0.y, b.0.y),
-                    uix: F2::new(a.1.x, b.1.x),
-                    uiy: F2::new(a.1.y, b.1.y),
-                    ujx: F2::new(a.2.x, b.2.x),
-                    ujy: F2::new(a.2.y, b.2.y),
-                    di: F2::new(a.3, b.3),
-                    dj: F2::new(a.4, b.4),
+            for lane in 0..L::N {
+                // Lane `lane` holds case m, the others the cases after it.
+                let at = |q: usize| cases[(m + (q + L::N - lane) % L::N) % cases.len()];
+                let lanes = PairLanes::<L> {
+                    dx: L::gather(|q| at(q).0.x),
+                    dy: L::gather(|q| at(q).0.y),
+                    uix: L::gather(|q| at(q).1.x),
+                    uiy: L::gather(|q| at(q).1.y),
+                    ujx: L::gather(|q| at(q).2.x),
+                    ujy: L::gather(|q| at(q).2.y),
+                    di: L::gather(|q| at(q).3),
+                    dj: L::gather(|q| at(q).4),
                 };
-                let got = k.listed2(&lanes)[lane];
+                let got = k.touch_lanes(&lanes).contacts().get(lane);
                 let (dr, ui, uj, di, dj) = cases[m];
                 let bits = |c: &Contact| {
                     [
@@ -684,11 +700,17 @@ mod tests {
                 cases[m] = (dr, ui, uj, di, dj);
                 m += 1;
             }
-            let (touching, apart) = lanes_match_contact(k, &cases[..m]);
+            let (touching, apart) = lanes_match_contact::<F2, _>(k, &cases[..m]);
             assert!(
                 touching > 2000 && apart > 2000,
                 "alpha {alpha}: {touching} touching, {apart} apart"
             );
+            // The same in the four lanes of the step's AVX2 copy, where the processor has them.
+            #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+            if crate::lanes::tests_run_f4() {
+                let four = lanes_match_contact::<crate::lanes::F4, _>(k, &cases[..m]);
+                assert_eq!(four, (2 * touching, 2 * apart), "alpha {alpha}");
+            }
         }
     }
 

@@ -1,6 +1,8 @@
 //! Two f64 lanes: packed square roots, divisions and products for the loops over particles
 //! (the orientation update: a square root and four divisions per particle) and over listed
-//! pairs (two pairs per evaluation, comparisons as lane masks and selects instead of branches).
+//! pairs (two pairs per evaluation, comparisons as lane masks and selects instead of branches);
+//! and, in the step's AVX2 copy, four lanes for the pairs ([`F4`], private to the crate). The
+//! pair kernels are written once over [`Lanes`].
 //!
 //! The compiler cannot vectorise a loop that calls `libm::sqrt` (it is inline assembly on x86),
 //! and `f64::sqrt` is not in `core`, so those loops use these two-lane values instead. Every
@@ -9,9 +11,31 @@
 //! and the `soft-float` build that checks the software square root, use two scalars.
 //!
 //! This is the only module of the core with `unsafe`: the intrinsics are `unsafe` to call only
-//! because they need their target feature, which the `cfg` of the module guarantees at compile time;
-//! none of them touches memory.
+//! because they need their target feature, which the `cfg` of the module guarantees at compile time
+//! for [`F2`], and the AVX2 step for [`F4`] at run time (its module's text); none of them touches
+//! memory.
 #![allow(unsafe_code)]
+
+/// Methods that each wrap one intrinsic of two operands: `name = intrinsic` for the arithmetic
+/// (lanes to lanes) and for the comparisons (lanes to a mask). Inside an `impl` of a one-field
+/// lane type whose intrinsics the enclosing `cfg` guarantees (the SAFETY notes there).
+#[allow(unused_macros)]
+macro_rules! wrap_intrinsics {
+    ($f:ident, $m:ident; arithmetic { $($a:ident = $ai:expr),* }; compare { $($c:ident = $ci:expr),* }) => {
+        $(
+            #[inline(always)]
+            pub fn $a(self, o: $f) -> $f {
+                $f(unsafe { ($ai)(self.0, o.0) })
+            }
+        )*
+        $(
+            #[inline(always)]
+            pub fn $c(self, o: $f) -> $m {
+                $m(unsafe { ($ci)(self.0, o.0) })
+            }
+        )*
+    };
+}
 
 #[cfg(all(
     any(target_arch = "x86_64", target_arch = "x86"),
@@ -47,45 +71,15 @@ mod imp {
                 )
             }
         }
-        #[inline(always)]
-        pub fn plus(self, o: F2) -> F2 {
-            F2(unsafe { _mm_add_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn minus(self, o: F2) -> F2 {
-            F2(unsafe { _mm_sub_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn times(self, o: F2) -> F2 {
-            F2(unsafe { _mm_mul_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn over(self, o: F2) -> F2 {
-            F2(unsafe { _mm_div_pd(self.0, o.0) })
-        }
+        wrap_intrinsics!(F2, M2;
+        arithmetic { plus = _mm_add_pd, minus = _mm_sub_pd, times = _mm_mul_pd, over = _mm_div_pd };
+        compare {
+            gt = _mm_cmpgt_pd, lt = _mm_cmplt_pd, le = _mm_cmple_pd, ge = _mm_cmpge_pd,
+            ne = _mm_cmpneq_pd
+        });
         #[inline(always)]
         pub fn sqrt(self) -> F2 {
             F2(unsafe { _mm_sqrt_pd(self.0) })
-        }
-        #[inline(always)]
-        pub fn gt(self, o: F2) -> M2 {
-            M2(unsafe { _mm_cmpgt_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn lt(self, o: F2) -> M2 {
-            M2(unsafe { _mm_cmplt_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn le(self, o: F2) -> M2 {
-            M2(unsafe { _mm_cmple_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn ge(self, o: F2) -> M2 {
-            M2(unsafe { _mm_cmpge_pd(self.0, o.0) })
-        }
-        #[inline(always)]
-        pub fn ne(self, o: F2) -> M2 {
-            M2(unsafe { _mm_cmpneq_pd(self.0, o.0) })
         }
         #[inline(always)]
         pub fn abs(self) -> F2 {
@@ -375,28 +369,259 @@ impl F2 {
     }
 }
 
-macro_rules! binary {
-    ($trait:ident, $method:ident, $lane:ident) => {
-        impl core::ops::$trait for F2 {
-            type Output = F2;
+/// A pack of f64 lanes, as the pair kernels' lane code is written: once, for [`F2`] everywhere
+/// and for [`F4`] in the step's AVX2 copy. Every operation is each lane's IEEE operation, so a
+/// lane holds the scalar code's bits whatever the width.
+pub trait Lanes:
+    Copy
+    + core::ops::Add<Output = Self>
+    + core::ops::Sub<Output = Self>
+    + core::ops::Mul<Output = Self>
+    + core::ops::Div<Output = Self>
+    + core::ops::Neg<Output = Self>
+{
+    /// A lane mask of this width.
+    type Mask: LaneMask;
+    /// The number of lanes.
+    const N: usize;
+    fn splat(a: f64) -> Self;
+    /// Lane k holds `f(k)`.
+    fn gather(f: impl Fn(usize) -> f64) -> Self;
+    /// The value of lane `k` (below [`Lanes::N`]).
+    fn lane(self, k: usize) -> f64;
+    fn sqrt(self) -> Self;
+    fn gt(self, o: Self) -> Self::Mask;
+    fn lt(self, o: Self) -> Self::Mask;
+    fn le(self, o: Self) -> Self::Mask;
+    fn ge(self, o: Self) -> Self::Mask;
+    fn ne(self, o: Self) -> Self::Mask;
+    /// `a` in the lanes where `m` holds, `b` in the others.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// `a` in the lanes where a < b, `b` in the others (NaN and equal lanes too).
+    fn lesser(a: Self, b: Self) -> Self;
+    /// `a` in the lanes where a > b, `b` in the others (NaN and equal lanes too).
+    fn greater(a: Self, b: Self) -> Self;
+}
+
+/// A lane mask of a [`Lanes`] type.
+pub trait LaneMask: Copy {
+    fn and(self, o: Self) -> Self;
+    fn complement(self) -> Self;
+}
+
+/// [`Lanes`] and [`LaneMask`] from the inherent methods of the same names.
+macro_rules! lanes_from_inherent {
+    (@compare $f:ident, $m:ident; $($c:ident),*) => {
+        $(
             #[inline(always)]
-            fn $method(self, o: F2) -> F2 {
+            fn $c(self, o: $f) -> $m {
+                $f::$c(self, o)
+            }
+        )*
+    };
+    (@pick $f:ident; $($p:ident),*) => {
+        $(
+            #[inline(always)]
+            fn $p(a: $f, b: $f) -> $f {
+                $f::$p(a, b)
+            }
+        )*
+    };
+    ($f:ident, $m:ident, $n:expr) => {
+        impl Lanes for $f {
+            type Mask = $m;
+            const N: usize = $n;
+            #[inline(always)]
+            fn splat(a: f64) -> $f {
+                $f::splat(a)
+            }
+            #[inline(always)]
+            fn gather(f: impl Fn(usize) -> f64) -> $f {
+                $f::gather(f)
+            }
+            #[inline(always)]
+            fn lane(self, k: usize) -> f64 {
+                $f::lane(self, k)
+            }
+            #[inline(always)]
+            fn sqrt(self) -> $f {
+                $f::sqrt(self)
+            }
+            lanes_from_inherent!(@compare $f, $m; gt, lt, le, ge, ne);
+            #[inline(always)]
+            fn select(m: $m, a: $f, b: $f) -> $f {
+                $f::select(m, a, b)
+            }
+            lanes_from_inherent!(@pick $f; lesser, greater);
+        }
+        impl LaneMask for $m {
+            #[inline(always)]
+            fn and(self, o: $m) -> $m {
+                $m::and(self, o)
+            }
+            #[inline(always)]
+            fn complement(self) -> $m {
+                $m::complement(self)
+            }
+        }
+    };
+}
+
+impl F2 {
+    /// Lane k holds `f(k)`.
+    #[inline(always)]
+    pub fn gather(f: impl Fn(usize) -> f64) -> F2 {
+        F2::new(f(0), f(1))
+    }
+    /// The value of lane `k` (0 or 1).
+    #[inline(always)]
+    pub fn lane(self, k: usize) -> f64 {
+        let (a, b) = self.lanes();
+        if k == 0 {
+            a
+        } else {
+            b
+        }
+    }
+}
+
+lanes_from_inherent!(F2, M2, 2);
+
+/// Four f64 lanes in one 256-bit AVX register, for the pair loop of the step's AVX2 copy: the
+/// same operations as [`F2`], twice as many pairs per instruction (the division and square root
+/// of a 256-bit register take about as long as those of a 128-bit one on the AMD processors).
+///
+/// Only this crate makes them (the module is private), and only in code that runs below
+/// `Sim::advance_avx2`, on a processor the caller checked for AVX2 (`Sim::use_avx2` is
+/// `unsafe`): that is the safety argument of every intrinsic here. Made anywhere else, on a
+/// processor without AVX, they would be undefined behaviour.
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+mod wide {
+    use core::arch::x86_64::*;
+
+    #[derive(Clone, Copy)]
+    pub struct F4(__m256d);
+
+    /// A lane mask (all bits set where the comparison holds).
+    #[derive(Clone, Copy)]
+    pub struct M4(__m256d);
+
+    // SAFETY (every block below): F4 and M4 exist only in the step's AVX2 copy (the module
+    // doc), the intrinsics need AVX and access no memory.
+    impl F4 {
+        #[inline(always)]
+        pub fn splat(a: f64) -> F4 {
+            F4(unsafe { _mm256_set1_pd(a) })
+        }
+        #[inline(always)]
+        pub fn gather(f: impl Fn(usize) -> f64) -> F4 {
+            let (a, b, c, d) = (f(0), f(1), f(2), f(3));
+            F4(unsafe { _mm256_set_pd(d, c, b, a) })
+        }
+        #[inline(always)]
+        pub fn lane(self, k: usize) -> f64 {
+            // SAFETY: both types are 32 bytes of plain data.
+            let v: [f64; 4] = unsafe { core::mem::transmute::<__m256d, [f64; 4]>(self.0) };
+            v[k]
+        }
+        wrap_intrinsics!(F4, M4;
+        arithmetic {
+            plus = _mm256_add_pd, minus = _mm256_sub_pd, times = _mm256_mul_pd,
+            over = _mm256_div_pd
+        };
+        // The predicates of SSE2's cmpgtpd, cmpltpd, cmplepd, cmpgepd (ordered: false for
+        // a NaN lane) and cmpneqpd (unordered: true for a NaN lane).
+        compare {
+            gt = _mm256_cmp_pd::<_CMP_GT_OQ>, lt = _mm256_cmp_pd::<_CMP_LT_OQ>,
+            le = _mm256_cmp_pd::<_CMP_LE_OQ>, ge = _mm256_cmp_pd::<_CMP_GE_OQ>,
+            ne = _mm256_cmp_pd::<_CMP_NEQ_UQ>
+        });
+        #[inline(always)]
+        pub fn sqrt(self) -> F4 {
+            F4(unsafe { _mm256_sqrt_pd(self.0) })
+        }
+        #[inline(always)]
+        pub fn negated(self) -> F4 {
+            F4(unsafe { _mm256_xor_pd(_mm256_set1_pd(-0.0), self.0) })
+        }
+        /// `a` in the lanes where `m` holds, `b` in the others (a mask lane is all ones or all
+        /// zeros, so `blendvpd`'s test of its sign bit is the mask).
+        #[inline(always)]
+        pub fn select(m: M4, a: F4, b: F4) -> F4 {
+            F4(unsafe { _mm256_blendv_pd(b.0, a.0, m.0) })
+        }
+        /// `vminpd`: (a < b ? a : b) per lane, NaN and signed zeros included.
+        #[inline(always)]
+        pub fn lesser(a: F4, b: F4) -> F4 {
+            F4(unsafe { _mm256_min_pd(a.0, b.0) })
+        }
+        /// `vmaxpd`: (a > b ? a : b) per lane, NaN and signed zeros included.
+        #[inline(always)]
+        pub fn greater(a: F4, b: F4) -> F4 {
+            F4(unsafe { _mm256_max_pd(a.0, b.0) })
+        }
+    }
+
+    impl M4 {
+        #[inline(always)]
+        pub fn and(self, o: M4) -> M4 {
+            M4(unsafe { _mm256_and_pd(self.0, o.0) })
+        }
+        #[inline(always)]
+        pub fn complement(self) -> M4 {
+            M4(unsafe { _mm256_xor_pd(self.0, _mm256_castsi256_pd(_mm256_set1_epi32(-1))) })
+        }
+    }
+}
+
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+pub(crate) use wide::{F4, M4};
+
+macro_rules! binary {
+    ($t:ident, $trait:ident, $method:ident, $lane:ident) => {
+        impl core::ops::$trait for $t {
+            type Output = $t;
+            #[inline(always)]
+            fn $method(self, o: $t) -> $t {
                 self.$lane(o)
             }
         }
     };
 }
-binary!(Add, add, plus);
-binary!(Sub, sub, minus);
-binary!(Mul, mul, times);
-binary!(Div, div, over);
 
-impl core::ops::Neg for F2 {
-    type Output = F2;
-    #[inline(always)]
-    fn neg(self) -> F2 {
-        F2::negated(self)
+macro_rules! arithmetic {
+    ($t:ident) => {
+        binary!($t, Add, add, plus);
+        binary!($t, Sub, sub, minus);
+        binary!($t, Mul, mul, times);
+        binary!($t, Div, div, over);
+        impl core::ops::Neg for $t {
+            type Output = $t;
+            #[inline(always)]
+            fn neg(self) -> $t {
+                $t::negated(self)
+            }
+        }
+    };
+}
+
+arithmetic!(F2);
+
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+arithmetic!(F4);
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+lanes_from_inherent!(F4, M4, 4);
+
+/// For the tests: whether this processor runs [`F4`] (the tests of F4 are skipped, and say so,
+/// where it does not).
+#[cfg(all(test, target_arch = "x86_64", not(feature = "soft-float")))]
+pub(crate) fn tests_run_f4() -> bool {
+    extern crate std;
+    let yes = std::is_x86_feature_detected!("avx2");
+    if !yes {
+        std::eprintln!("SKIPPED: F4 needs AVX2, which this processor lacks");
     }
+    yes
 }
 
 #[cfg(test)]
@@ -475,6 +700,72 @@ mod tests {
                 // minpd / maxpd's definitions, NaN and signed zeros included.
                 same(F2::lesser(x, y), sel(a < b, b < a));
                 same(F2::greater(x, y), sel(a > b, b > a));
+            }
+        }
+    }
+
+    /// [`F4`] is four times the scalar operation, lane by lane (each lane a different pair of
+    /// operands), as [`F2`] is twice: the AVX2 pair loop's bits.
+    #[test]
+    #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // the NaN lanes are the point
+    fn four_lanes_are_the_scalar_operations() {
+        if !tests_run_f4() {
+            return;
+        }
+        let vals = [
+            2.0,
+            0.7,
+            1e-300,
+            3.0e5,
+            0.0,
+            -0.0,
+            -1.5,
+            1.0 / 3.0,
+            f64::NAN,
+            f64::INFINITY,
+        ];
+        let m = vals.len();
+        for s in 0..m {
+            for t in 0..m {
+                // Lane k: operands vals[(s + k) % m] and vals[(t + 3 k) % m].
+                let a = |k: usize| vals[(s + k) % m];
+                let b = |k: usize| vals[(t + 3 * k) % m];
+                let (x, y) = (F4::gather(a), F4::gather(b));
+                let same = |v: F4, f: &dyn Fn(f64, f64) -> f64, what: &str| {
+                    for k in 0..4 {
+                        let want = f(a(k), b(k));
+                        assert_eq!(
+                            v.lane(k).to_bits(),
+                            want.to_bits(),
+                            "{what}, lane {k}: {} {}",
+                            a(k),
+                            b(k)
+                        );
+                    }
+                };
+                same(x + y, &|p, q| p + q, "+");
+                same(x - y, &|p, q| p - q, "-");
+                same(x * y, &|p, q| p * q, "*");
+                same(x / y, &|p, q| p / q, "/");
+                same(x.sqrt(), &|p, _| libm::sqrt(p), "sqrt");
+                same(-x, &|p, _| -p, "neg");
+                same(F4::splat(a(2)), &|_, _| a(2), "splat");
+                let pick = |c: M4| F4::select(c, x, y);
+                let sel = |c: bool, p: f64, q: f64| if c { p } else { q };
+                same(pick(x.gt(y)), &|p, q| sel(p > q, p, q), ">");
+                same(pick(x.lt(y)), &|p, q| sel(p < q, p, q), "<");
+                same(pick(x.le(y)), &|p, q| sel(p <= q, p, q), "<=");
+                same(pick(x.ge(y)), &|p, q| sel(p >= q, p, q), ">=");
+                same(pick(x.ne(y)), &|p, q| sel(p != q, p, q), "!=");
+                same(
+                    pick(x.gt(y).complement()),
+                    &|p, q| sel(!(p > q), p, q),
+                    "!>",
+                );
+                same(pick(x.ge(y).and(x.le(y))), &|p, q| sel(p == q, p, q), "==");
+                same(F4::lesser(x, y), &|p, q| sel(p < q, p, q), "lesser");
+                same(F4::greater(x, y), &|p, q| sel(p > q, p, q), "greater");
             }
         }
     }

@@ -27,7 +27,9 @@ use glam::DVec2;
 
 use crate::contact::{Contact, LaneTouch, PairKernel, PairLanes, Touch};
 use crate::dynamics::{HostFlow, HostRotation};
-use crate::lanes::F2;
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+use crate::lanes::F4;
+use crate::lanes::{Lanes, F2};
 use crate::lees_edwards::LeesEdwards;
 use crate::state::{Columns, ColumnsMut};
 
@@ -159,15 +161,35 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
 
     /// [`PairLoop::add_forces`] for a kernel in [`PairKernel::LANES`]: the listed pairs go into
     /// a short batch without a branch (every entry is written, the count grows by whether it is
-    /// wanted), and the batch is evaluated two pairs at a time in lanes ([`PairLoop::show_batch`]).
+    /// wanted), and the batch is evaluated in lanes ([`PairLoop::show_batch`]).
     /// With [`PairKernel::sifts`] an entry also goes through a cheap test first: only the pairs
     /// whose centres are within the reach count. The pairs left out are beyond the reach, where
     /// the kernel gives zero force, and adding zero changes no sum (the sums start at +0). The
     /// pairs are shown to `f` in list order, so the sums come out as in the scalar loop. A
     /// function of its own, so that the scalar loop of the other kernels compiles as it did
     /// without it.
+    ///
+    /// In the step's AVX2 copy the pairs are evaluated four at a time ([`F4`]), else two
+    /// ([`F2`]): the same operations lane by lane, so the same bits.
     #[inline(always)]
     fn for_rows_in_lanes<W: Fn(usize) -> bool, F: FnMut(usize, usize, &Contact)>(
+        &self,
+        rows: Range<usize>,
+        want: W,
+        f: F,
+    ) -> Result<(), TooClose> {
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if AVX2 {
+            // F4 is made here only in a pair loop with `AVX2`, which runs only below
+            // `Sim::advance_avx2` (the type's doc).
+            return self.rows_in_lanes::<F4, W, F>(rows, want, f);
+        }
+        self.rows_in_lanes::<F2, W, F>(rows, want, f)
+    }
+
+    /// [`PairLoop::for_rows_in_lanes`] in lanes of type `L`.
+    #[inline(always)]
+    fn rows_in_lanes<L: Lanes, W: Fn(usize) -> bool, F: FnMut(usize, usize, &Contact)>(
         &self,
         rows: Range<usize>,
         want: W,
@@ -186,19 +208,19 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             }
         };
         let mut batch = [Candidate::default(); BATCH];
-        let mut touches = [LaneTouch::apart(); BATCH / 2];
+        let mut touches = [LaneTouch::<L>::apart(); BATCH / 2];
         let mut m = 0;
         let Some(per_sum) = self.kernel.sifts() else {
             self.walk_entries(rows, |i, j| {
                 batch[m] = candidate(i, j);
                 m += want(j) as usize;
                 if m == BATCH {
-                    self.show_batch(&mut f, &batch, &mut touches)?;
+                    self.batch_in_lanes(&mut f, &batch, &mut touches)?;
                     m = 0;
                 }
                 Ok(())
             })?;
-            return self.show_batch(&mut f, &batch[..m], &mut touches);
+            return self.batch_in_lanes(&mut f, &batch[..m], &mut touches);
         };
         // One multiplication per entry: the kernel's reach is (di + dj) times per_sum up to
         // its roundings, which the margin covers.
@@ -211,12 +233,12 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             batch[m] = b;
             m += (!far & want(j)) as usize;
             if m == BATCH {
-                self.show_batch(&mut f, &batch, &mut touches)?;
+                self.batch_in_lanes(&mut f, &batch, &mut touches)?;
                 m = 0;
             }
             Ok(())
         })?;
-        self.show_batch(&mut f, &batch[..m], &mut touches)
+        self.batch_in_lanes(&mut f, &batch[..m], &mut touches)
     }
 
     /// [`PairLoop::add_forces`] for a kernel that is [`PairKernel::STAGED`]: the geometry of the
@@ -360,60 +382,94 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         Ok(())
     }
 
-    /// Evaluates the pairs of a batch two at a time in lanes and shows them to `f` in order,
-    /// stopping at a pair closer than the overlap limit. Two passes: the closest points of every
-    /// two pairs ([`PairKernel::touch2`], with its division) into `touches`, then their contacts
-    /// (square root, division) and `f`. In one pass per pair the processor held little more than
-    /// one pair's chain of division, clamps, square root and division at a time; split, a pass's
-    /// pairs are short and do not wait for each other (alpha = 0.001 in lanes 8-13% faster,
-    /// alpha = 1 5-8%, on the AMD EPYC 7001: README, Performance).
+    /// [`PairLoop::show_batch`]; in the step's AVX2 copy in a function of its own compiled for
+    /// AVX2. The AVX2 instance of the force loop is not always inlined into an AVX2 function
+    /// (`Sim::evaluate_avx2` calls it), and outside one the compiler calls the 256-bit
+    /// intrinsics of [`F4`] as functions instead of inlining them.
     #[inline(always)]
-    fn show_batch<F: FnMut(usize, usize, &Contact)>(
+    #[allow(unsafe_code)]
+    fn batch_in_lanes<L: Lanes, F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
         batch: &[Candidate],
-        touches: &mut [LaneTouch; BATCH / 2],
+        touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
-        for (two, t) in batch.chunks(2).zip(touches.iter_mut()) {
-            let (a, b) = (&two[0], two.last().expect("chunks are not empty"));
-            *t = self.kernel.touch2(&self.lanes(a, b));
+        #[cfg(target_arch = "x86_64")]
+        if AVX2 {
+            // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
+            return unsafe { self.show_batch_avx2(f, batch, touches) };
         }
-        for (two, t) in batch.chunks(2).zip(touches.iter()) {
-            let [ca, cb] = t.contacts();
-            let a = &two[0];
-            let (ai, aj) = (a.i as usize, a.j as usize);
-            if ca.r < self.min_fraction * ca.d {
-                return Err((ai, aj, ca.overlap()));
-            }
-            f(ai, aj, &ca);
-            if let [_, b] = two {
-                let (bi, bj) = (b.i as usize, b.j as usize);
-                if cb.r < self.min_fraction * cb.d {
-                    return Err((bi, bj, cb.overlap()));
+        self.show_batch(f, batch, touches)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn show_batch_avx2<L: Lanes, F: FnMut(usize, usize, &Contact)>(
+        &self,
+        f: &mut F,
+        batch: &[Candidate],
+        touches: &mut [LaneTouch<L>; BATCH / 2],
+    ) -> Result<(), TooClose> {
+        self.show_batch(f, batch, touches)
+    }
+
+    /// Evaluates the pairs of a batch [`Lanes::N`] at a time in lanes and shows them to `f` in
+    /// order, stopping at a pair closer than the overlap limit. Two passes: the closest points
+    /// of every N pairs ([`PairKernel::touch_lanes`], with its division) into `touches`, then
+    /// their contacts (square root, division) and `f`. In one pass per pair the processor held
+    /// little more than one pair's chain of division, clamps, square root and division at a
+    /// time; split, a pass's pairs are short and do not wait for each other (alpha = 0.001 in
+    /// lanes 8-13% faster, alpha = 1 5-8%, on the AMD EPYC 7001: README, Performance).
+    #[inline(always)]
+    fn show_batch<L: Lanes, F: FnMut(usize, usize, &Contact)>(
+        &self,
+        f: &mut F,
+        batch: &[Candidate],
+        touches: &mut [LaneTouch<L>; BATCH / 2],
+    ) -> Result<(), TooClose> {
+        for (some, t) in batch.chunks(L::N).zip(touches.iter_mut()) {
+            *t = self.kernel.touch_lanes(&self.lanes(some));
+        }
+        for (some, t) in batch.chunks(L::N).zip(touches.iter()) {
+            let c = t.contacts();
+            for (k, p) in some.iter().enumerate() {
+                let (i, j) = (p.i as usize, p.j as usize);
+                let c = c.get(k);
+                if c.r < self.min_fraction * c.d {
+                    return Err((i, j, c.overlap()));
                 }
-                f(bi, bj, &cb);
+                f(i, j, &c);
             }
         }
         Ok(())
     }
 
-    /// The pairs a and b in lanes: their separations, orientations and diameters.
+    /// The pairs `some` (1 to [`Lanes::N`] of them) in lanes: their separations, orientations
+    /// and diameters; the last pair again in the lanes past them.
     #[inline(always)]
-    fn lanes(&self, a: &Candidate, b: &Candidate) -> PairLanes {
+    fn lanes<L: Lanes>(&self, some: &[Candidate]) -> PairLanes<L> {
         let c = &self.cols;
         let n = c.x.len();
         let (ux, uy, dia) = (&c.ux[..n], &c.uy[..n], &c.diameter[..n]);
-        let (ai, aj, bi, bj) = (a.i as usize, a.j as usize, b.i as usize, b.j as usize);
-        assert!(ai < n && aj < n && bi < n && bj < n);
+        let last = some.len() - 1;
+        let at = |k: usize| &some[k.min(last)];
+        // One check of every lane's indices, for the twelve column reads below.
+        for k in 0..L::N {
+            assert!((at(k).i as usize) < n && (at(k).j as usize) < n);
+        }
+        let i = |k: usize| at(k).i as usize;
+        let j = |k: usize| at(k).j as usize;
         PairLanes {
-            dx: F2::new(a.dx, b.dx),
-            dy: F2::new(a.dy, b.dy),
-            uix: F2::new(ux[ai], ux[bi]),
-            uiy: F2::new(uy[ai], uy[bi]),
-            ujx: F2::new(ux[aj], ux[bj]),
-            ujy: F2::new(uy[aj], uy[bj]),
-            di: F2::new(dia[ai], dia[bi]),
-            dj: F2::new(dia[aj], dia[bj]),
+            dx: L::gather(|k| at(k).dx),
+            dy: L::gather(|k| at(k).dy),
+            uix: L::gather(|k| ux[i(k)]),
+            uiy: L::gather(|k| uy[i(k)]),
+            ujx: L::gather(|k| ux[j(k)]),
+            ujy: L::gather(|k| uy[j(k)]),
+            di: L::gather(|k| dia[i(k)]),
+            dj: L::gather(|k| dia[j(k)]),
         }
     }
 }

@@ -11,7 +11,7 @@
 
 use glam::DVec2;
 
-use crate::lanes::F2;
+use crate::lanes::Lanes;
 
 /// Below this 1 - (u_i . u_j)^2 the spines are treated as parallel: the angle between them is
 /// below about 1e-7, where the general formula loses every digit to cancellation.
@@ -88,41 +88,41 @@ pub fn spine_closest_points(dr: DVec2, ui: DVec2, hi: f64, uj: DVec2, hj: f64) -
     ClosestPoints { s, t }
 }
 
-/// [`clamp`] in two lanes.
+/// [`clamp`] in lanes.
 #[inline(always)]
-fn clamp2(v: F2, h: F2) -> F2 {
+fn clamp_lanes<L: Lanes>(v: L, h: L) -> L {
     // select(v > h, h, v), then select(v < -h, -h, v): on x86 one minpd and one maxpd
     // instead of eight instructions (F2::lesser, F2::greater).
-    F2::greater(-h, F2::lesser(h, v))
+    L::greater(-h, L::lesser(h, v))
 }
 
-/// [`spine_closest_points`] of two pairs, one per lane: (s, t) with the same bits. Both the
-/// general and the parallel case are computed and the lane's case chosen.
+/// [`spine_closest_points`] of [`Lanes::N`] pairs, one per lane: (s, t) with the same bits.
+/// Both the general and the parallel case are computed and the lane's case chosen.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-pub fn spine_closest_points2(
-    dx: F2,
-    dy: F2,
-    uix: F2,
-    uiy: F2,
-    hi: F2,
-    ujx: F2,
-    ujy: F2,
-    hj: F2,
-) -> (F2, F2) {
+pub fn spine_closest_points_in_lanes<L: Lanes>(
+    dx: L,
+    dy: L,
+    uix: L,
+    uiy: L,
+    hi: L,
+    ujx: L,
+    ujy: L,
+    hj: L,
+) -> (L, L) {
     let b = uix * ujx + uiy * ujy;
     let p = uix * dx + uiy * dy;
     let q = ujx * dx + ujy * dy;
-    let den = F2::splat(1.0) - b * b;
-    let general = clamp2((p - b * q) / den, hi);
+    let den = L::splat(1.0) - b * b;
+    let general = clamp_lanes((p - b * q) / den, hi);
     let (lo, up) = (p - hj, p + hj);
-    let (lo, up) = (F2::greater(lo, -hi), F2::lesser(up, hi));
-    let end = F2::select(p.gt(F2::splat(0.0)), hi, -hi);
-    let parallel = F2::select(lo.le(up), F2::splat(0.5) * (lo + up), end);
-    let s = F2::select(den.gt(F2::splat(PARALLEL_EPS)), general, parallel);
+    let (lo, up) = (L::greater(lo, -hi), L::lesser(up, hi));
+    let end = L::select(p.gt(L::splat(0.0)), hi, -hi);
+    let parallel = L::select(lo.le(up), L::splat(0.5) * (lo + up), end);
+    let s = L::select(den.gt(L::splat(PARALLEL_EPS)), general, parallel);
     let t_free = b * s - q;
-    let t = clamp2(t_free, hj);
-    let s = F2::select(t.ne(t_free), clamp2(p + b * t, hi), s);
+    let t = clamp_lanes(t_free, hj);
+    let s = L::select(t.ne(t_free), clamp_lanes(p + b * t, hi), s);
     (s, t)
 }
 
