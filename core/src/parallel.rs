@@ -215,12 +215,12 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                 batch[m] = candidate(i, j);
                 m += want(j) as usize;
                 if m == BATCH {
-                    self.batch_in_lanes(&mut f, &batch, &mut touches)?;
+                    self.batch_in_lanes(&mut f, &batch, BATCH, &mut touches)?;
                     m = 0;
                 }
                 Ok(())
             })?;
-            return self.batch_in_lanes(&mut f, &batch[..m], &mut touches);
+            return self.batch_in_lanes(&mut f, &batch, m, &mut touches);
         };
         // One multiplication per entry: the kernel's reach is (di + dj) times per_sum up to
         // its roundings, which the margin covers.
@@ -233,12 +233,12 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             batch[m] = b;
             m += (!far & want(j)) as usize;
             if m == BATCH {
-                self.batch_in_lanes(&mut f, &batch, &mut touches)?;
+                self.batch_in_lanes(&mut f, &batch, BATCH, &mut touches)?;
                 m = 0;
             }
             Ok(())
         })?;
-        self.batch_in_lanes(&mut f, &batch[..m], &mut touches)
+        self.batch_in_lanes(&mut f, &batch, m, &mut touches)
     }
 
     /// [`PairLoop::add_forces`] for a kernel that is [`PairKernel::STAGED`]: the geometry of the
@@ -391,15 +391,16 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     fn batch_in_lanes<L: Lanes, F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
-        batch: &[Candidate],
+        batch: &[Candidate; BATCH],
+        m: usize,
         touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
         #[cfg(target_arch = "x86_64")]
         if AVX2 {
             // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
-            return unsafe { self.show_batch_avx2(f, batch, touches) };
+            return unsafe { self.show_batch_avx2(f, batch, m, touches) };
         }
-        self.show_batch(f, batch, touches)
+        self.show_batch(f, batch, m, touches)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -409,10 +410,11 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     unsafe fn show_batch_avx2<L: Lanes, F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
-        batch: &[Candidate],
+        batch: &[Candidate; BATCH],
+        m: usize,
         touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
-        self.show_batch(f, batch, touches)
+        self.show_batch(f, batch, m, touches)
     }
 
     /// Evaluates the pairs of a batch [`Lanes::N`] at a time in lanes and shows them to `f` in
@@ -426,13 +428,17 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     fn show_batch<L: Lanes, F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
-        batch: &[Candidate],
+        batch: &[Candidate; BATCH],
+        m: usize,
         touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
-        for (some, t) in batch.chunks(L::N).zip(touches.iter_mut()) {
+        // Whole chunks of N: the lanes past the m-th pair hold earlier entries of the array
+        // (or its initial pairs (0, 0)), evaluated and not shown.
+        let whole = m.div_ceil(L::N) * L::N;
+        for (some, t) in batch[..whole].chunks_exact(L::N).zip(touches.iter_mut()) {
             *t = self.kernel.touch_lanes(&self.lanes(some));
         }
-        for (some, t) in batch.chunks(L::N).zip(touches.iter()) {
+        for (some, t) in batch[..m].chunks(L::N).zip(touches.iter()) {
             let c = t.contacts();
             for (k, p) in some.iter().enumerate() {
                 let (i, j) = (p.i as usize, p.j as usize);
@@ -446,15 +452,15 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         Ok(())
     }
 
-    /// The pairs `some` (1 to [`Lanes::N`] of them) in lanes: their separations, orientations
-    /// and diameters; the last pair again in the lanes past them.
+    /// The pairs `some` ([`Lanes::N`] of them) in lanes: their separations, orientations and
+    /// diameters.
     #[inline(always)]
     fn lanes<L: Lanes>(&self, some: &[Candidate]) -> PairLanes<L> {
         let c = &self.cols;
         let n = c.x.len();
         let (ux, uy, dia) = (&c.ux[..n], &c.uy[..n], &c.diameter[..n]);
-        let last = some.len() - 1;
-        let at = |k: usize| &some[k.min(last)];
+        let some = &some[..L::N];
+        let at = |k: usize| &some[k];
         // One check of every lane's indices, for the twelve column reads below.
         for k in 0..L::N {
             assert!((at(k).i as usize) < n && (at(k).j as usize) < n);
@@ -476,6 +482,8 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
 
 /// Listed pairs the lane loop gathers before evaluating them ([`PairLoop::add_forces`] in lanes).
 const BATCH: usize = 64;
+// The batch is evaluated in whole chunks of two or four lanes.
+const _: () = assert!(BATCH % 4 == 0);
 
 /// The batch's test keeps the pairs within the list's reach times this: the kernel computes its
 /// own reach with other roundings, and the few pairs the margin keeps get zero force there.
