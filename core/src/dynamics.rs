@@ -7,7 +7,7 @@
 //! One formula serves every traceless G: simple shear (only G_xy = gdot) gives
 //! -gdot (1/2)(1 - beta cos 2 th), pure shear (G_xx = -G_yy = gdot/2) gives -(gdot/2) beta sin 2 th.
 
-use crate::lanes::F2;
+use crate::lanes::Lanes;
 use crate::shape;
 
 /// A traceless 2 x 2 velocity gradient G (G_yy = -G_xx), v_host(r) = G r.
@@ -70,14 +70,10 @@ impl HostFlow {
         (self.gxx * x + self.gxy * y, self.gyx * x - self.gxx * y)
     }
 
-    /// [`HostFlow::velocity`] at two points, one per lane (the same operations).
+    /// [`HostFlow::velocity`] at [`Lanes::N`] points, one per lane (the same operations).
     #[inline(always)]
-    pub fn velocity2(&self, x: F2, y: F2) -> (F2, F2) {
-        let (gxx, gxy, gyx) = (
-            F2::splat(self.gxx),
-            F2::splat(self.gxy),
-            F2::splat(self.gyx),
-        );
+    pub fn velocity_lanes<L: Lanes>(&self, x: L, y: L) -> (L, L) {
+        let (gxx, gxy, gyx) = (L::splat(self.gxx), L::splat(self.gxy), L::splat(self.gyx));
         (gxx * x + gxy * y, gyx * x - gxx * y)
     }
 }
@@ -113,15 +109,16 @@ impl HostRotation {
         g.gyx * mxx - 2.0 * g.gxx * mxy - g.gxy * myy
     }
 
-    /// [`HostRotation::omega`] of two orientations, one per lane (the same operations).
+    /// [`HostRotation::omega`] of [`Lanes::N`] orientations, one per lane (the same
+    /// operations).
     #[inline(always)]
-    pub fn omega2(&self, g: &HostFlow, ux: F2, uy: F2) -> F2 {
-        let (iv_frac, beta) = (F2::splat(self.iv_frac), F2::splat(self.beta));
+    pub fn omega_lanes<L: Lanes>(&self, g: &HostFlow, ux: L, uy: L) -> L {
+        let (iv_frac, beta) = (L::splat(self.iv_frac), L::splat(self.beta));
         let mxx = iv_frac + beta * ux * ux;
         let myy = iv_frac + beta * uy * uy;
         let mxy = beta * ux * uy;
-        let two_gxx = F2::splat(2.0 * g.gxx);
-        F2::splat(g.gyx) * mxx - two_gxx * mxy - F2::splat(g.gxy) * myy
+        let two_gxx = L::splat(2.0 * g.gxx);
+        L::splat(g.gyx) * mxx - two_gxx * mxy - L::splat(g.gxy) * myy
     }
 }
 
@@ -149,9 +146,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn lanes_have_the_scalar_bits() {
-        // Simple, pure and a general traceless gradient; points and orientations of all signs.
+    /// Simple, pure and a general traceless gradient; points and orientations of all signs,
+    /// lane m holding the m-th of four (x, y) and (ux, uy) made from one number.
+    fn lanes_have_the_scalar_bits_in<L: Lanes>() {
         let flows = [
             HostFlow::simple_shear(4e-7),
             HostFlow::pure_shear(1e-3),
@@ -167,19 +164,27 @@ mod tests {
                 for k in 0..40 {
                     let (a, b) = (k as f64 * 0.37 - 7.0, 5.0 - k as f64 * 0.29);
                     let (ux, uy) = (libm::cos(a), libm::sin(a));
-                    let (vx, vy) = g.velocity2(F2::new(a, b), F2::new(b, -a));
-                    let ((vx0, vx1), (vy0, vy1)) = (vx.lanes(), vy.lanes());
-                    let (sx0, sy0) = g.velocity(a, b);
-                    let (sx1, sy1) = g.velocity(b, -a);
-                    assert_eq!(
-                        [vx0, vy0, vx1, vy1].map(f64::to_bits),
-                        [sx0, sy0, sx1, sy1].map(f64::to_bits)
-                    );
-                    let (w0, w1) = h.omega2(&g, F2::new(ux, uy), F2::new(uy, -ux)).lanes();
-                    let (s0, s1) = (h.omega(&g, ux, uy), h.omega(&g, uy, -ux));
-                    assert_eq!([w0, w1].map(f64::to_bits), [s0, s1].map(f64::to_bits));
+                    let points = [(a, b), (b, -a), (-a, 0.5 * b), (1e-9 * b, -0.0)];
+                    let turns = [(ux, uy), (uy, -ux), (-ux, uy), (-uy, -ux)];
+                    let at = |m: usize| points[m % 4];
+                    let (vx, vy) = g.velocity_lanes(L::gather(|m| at(m).0), L::gather(|m| at(m).1));
+                    let (tx, ty) = (L::gather(|m| turns[m % 4].0), L::gather(|m| turns[m % 4].1));
+                    let w = h.omega_lanes(&g, tx, ty);
+                    for m in 0..L::N {
+                        let (sx, sy) = g.velocity(at(m).0, at(m).1);
+                        let sw = h.omega(&g, turns[m % 4].0, turns[m % 4].1);
+                        assert_eq!(
+                            [vx.lane(m), vy.lane(m), w.lane(m)].map(f64::to_bits),
+                            [sx, sy, sw].map(f64::to_bits)
+                        );
+                    }
                 }
             }
         }
+    }
+
+    #[test]
+    fn lanes_have_the_scalar_bits() {
+        crate::lanes::in_each_lane_type!(lanes_have_the_scalar_bits_in);
     }
 }

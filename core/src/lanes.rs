@@ -401,6 +401,20 @@ pub trait Lanes:
     fn lesser(a: Self, b: Self) -> Self;
     /// `a` in the lanes where a > b, `b` in the others (NaN and equal lanes too).
     fn greater(a: Self, b: Self) -> Self;
+    /// Lane k holds `s[k]`, for the first [`Lanes::N`] elements of `s` (the compiler turns
+    /// this into one load of consecutive elements).
+    #[inline(always)]
+    fn load(s: &[f64]) -> Self {
+        let s = &s[..Self::N];
+        Self::gather(|k| s[k])
+    }
+    /// Writes lane k to `s[k]`, for the first [`Lanes::N`] elements of `s`.
+    #[inline(always)]
+    fn store(self, s: &mut [f64]) {
+        for (k, v) in s[..Self::N].iter_mut().enumerate() {
+            *v = self.lane(k);
+        }
+    }
 }
 
 /// A lane mask of a [`Lanes`] type.
@@ -611,6 +625,21 @@ arithmetic!(F2);
 arithmetic!(F4);
 #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
 lanes_from_inherent!(F4, M4, 4);
+
+/// For the tests: runs `f::<F2>()` and, where this processor runs them ([`tests_run_f4`]),
+/// `f::<F4>()`, for a test written over [`Lanes`].
+#[cfg(test)]
+macro_rules! in_each_lane_type {
+    ($f:ident) => {{
+        $f::<crate::lanes::F2>();
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if crate::lanes::tests_run_f4() {
+            $f::<crate::lanes::F4>();
+        }
+    }};
+}
+#[cfg(test)]
+pub(crate) use in_each_lane_type;
 
 /// For the tests: whether this processor runs [`F4`] (the tests of F4 are skipped, and say so,
 /// where it does not).

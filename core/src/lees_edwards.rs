@@ -6,7 +6,7 @@
 //! accumulated shear strain kept in [-1/2, 1/2) (MODEL.md section 3). Without simple shear the
 //! offset stays 0 and this is the ordinary periodic box (of the current shape, in pure shear).
 
-use crate::lanes::{F2, M2};
+use crate::lanes::Lanes;
 
 /// The box at one instant (one integrator stage), with everything the pair loop needs precomputed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -97,31 +97,25 @@ impl LeesEdwards {
         (x, y)
     }
 
-    /// [`LeesEdwards::wrap`] of two points, one per lane, without branches: the image
+    /// [`LeesEdwards::wrap`] of [`Lanes::N`] points, one per lane, without branches: the image
     /// corrections are chosen by lane masks (zero where none applies; x - (-L) is x + L), so
     /// each lane has the bits of the scalar form.
     #[inline(always)]
-    pub fn wrap2(&self, x: F2, y: F2) -> (F2, F2) {
-        let zero = F2::splat(0.0);
-        let image = |above: M2, below: M2, length: f64| {
-            F2::select(
+    pub fn wrap_lanes<L: Lanes>(&self, x: L, y: L) -> (L, L) {
+        let zero = L::splat(0.0);
+        let image = |above: L::Mask, below: L::Mask, length: f64| {
+            L::select(
                 below,
-                F2::splat(-length),
-                F2::select(above, F2::splat(length), zero),
+                L::splat(-length),
+                L::select(above, L::splat(length), zero),
             )
         };
-        let (up, down) = (
-            y.ge(F2::splat(self.half_ly)),
-            y.lt(F2::splat(-self.half_ly)),
-        );
+        let (up, down) = (y.ge(L::splat(self.half_ly)), y.lt(L::splat(-self.half_ly)));
         let (x, y) = (
             x - image(up, down, self.shift),
             y - image(up, down, self.ly),
         );
-        let (right, left) = (
-            x.ge(F2::splat(self.half_lx)),
-            x.lt(F2::splat(-self.half_lx)),
-        );
+        let (right, left) = (x.ge(L::splat(self.half_lx)), x.lt(L::splat(-self.half_lx)));
         (x - image(right, left, self.lx), y)
     }
 }
@@ -162,11 +156,9 @@ mod tests {
         assert_eq!(advance_offset(-0.5, 0.0), -0.5);
     }
 
-    #[test]
-    fn wrap_in_lanes_has_the_scalar_bits() {
-        // Points inside, on and just past every edge, beyond a corner, signed zeros, NaN;
-        // each in both lanes beside every other, for a sheared, a negative-offset and a
-        // rectangular box.
+    /// Points inside, on and just past every edge, beyond a corner, signed zeros, NaN; each in
+    /// every lane beside others, for a sheared, a negative-offset and a rectangular box.
+    fn wrap_in_lanes_of<L: Lanes>() {
         for bx in [
             LeesEdwards::new(10.0, 0.3),
             LeesEdwards::new(7.5, -0.5),
@@ -185,18 +177,25 @@ mod tests {
                 f64::NAN,
             ];
             let ys = [0.0, -0.0, -2.5, hy, -hy, hy + 1e-12, -hy - 0.4, f64::NAN];
-            let point = |k: usize| (xs[k % xs.len()], ys[k / xs.len()]);
             let count = xs.len() * ys.len();
+            let point = |k: usize| (xs[k % count % xs.len()], ys[k % count / xs.len()]);
             for (a, b) in (0..count).flat_map(|a| (0..count).map(move |b| (a, b))) {
-                let ((ax, ay), (bx_, by)) = (point(a), point(b));
-                let (x, y) = bx.wrap2(F2::new(ax, bx_), F2::new(ay, by));
-                let ((x0, x1), (y0, y1)) = (x.lanes(), y.lanes());
-                for ((px, py), (sx, sy)) in
-                    [((x0, y0), bx.wrap(ax, ay)), ((x1, y1), bx.wrap(bx_, by))]
-                {
-                    assert_eq!((px.to_bits(), py.to_bits()), (sx.to_bits(), sy.to_bits()));
+                // Lane m holds point a + m b: every point in every lane, beside many others.
+                let at = |m: usize| point(a + m * b);
+                let (x, y) = bx.wrap_lanes(L::gather(|m| at(m).0), L::gather(|m| at(m).1));
+                for m in 0..L::N {
+                    let (sx, sy) = bx.wrap(at(m).0, at(m).1);
+                    assert_eq!(
+                        (x.lane(m).to_bits(), y.lane(m).to_bits()),
+                        (sx.to_bits(), sy.to_bits())
+                    );
                 }
             }
         }
+    }
+
+    #[test]
+    fn wrap_in_lanes_has_the_scalar_bits() {
+        crate::lanes::in_each_lane_type!(wrap_in_lanes_of);
     }
 }

@@ -616,7 +616,7 @@ impl Velocities<'_> {
         fy: &mut [f64],
         tau: &mut [f64],
     ) -> Fastest {
-        self.apply::<K>(first, fx, fy, tau)
+        self.apply::<K, F2>(first, fx, fy, tau)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -630,12 +630,16 @@ impl Velocities<'_> {
         fy: &mut [f64],
         tau: &mut [f64],
     ) -> Fastest {
-        self.apply::<K>(first, fx, fy, tau)
+        #[cfg(not(feature = "soft-float"))]
+        return self.apply::<K, F4>(first, fx, fy, tau);
+        #[cfg(feature = "soft-float")]
+        self.apply::<K, F2>(first, fx, fy, tau)
     }
 
-    /// Turns the forces (fx, fy, tau) of particles first.. (the slices' range) into velocities.
+    /// Turns the forces (fx, fy, tau) of particles first.. (the slices' range) into velocities,
+    /// [`Lanes::N`] particles at a time (the last ones alone).
     #[inline(always)]
-    pub fn apply<K: PairKernel>(
+    pub fn apply<K: PairKernel, L: Lanes>(
         &self,
         first: usize,
         fx: &mut [f64],
@@ -648,39 +652,34 @@ impl Velocities<'_> {
                 let dia = &self.cols.diameter[r];
                 let (small, (st, sr), (bt, br)) = (s.small, s.small_mob, s.big_mob);
                 let lanes = |k: usize| {
-                    let big = F2::new(dia[k], dia[k + 1]).gt(F2::splat(small));
+                    let big = L::load(&dia[k..]).gt(L::splat(small));
                     (
-                        F2::select(big, F2::splat(bt), F2::splat(st)),
-                        F2::select(big, F2::splat(br), F2::splat(sr)),
+                        L::select(big, L::splat(bt), L::splat(st)),
+                        L::select(big, L::splat(br), L::splat(sr)),
                     )
                 };
                 let one = |k: usize| if dia[k] > small { (bt, br) } else { (st, sr) };
-                self.apply_with::<K>(first, fx, fy, tau, lanes, one)
+                self.apply_with::<K, L>(first, fx, fy, tau, lanes, one)
             }
             None => {
                 let (mob_t, mob_r) = (&self.mob_t[r.clone()], &self.mob_r[r]);
-                let lanes = |k: usize| {
-                    (
-                        F2::new(mob_t[k], mob_t[k + 1]),
-                        F2::new(mob_r[k], mob_r[k + 1]),
-                    )
-                };
+                let lanes = |k: usize| (L::load(&mob_t[k..]), L::load(&mob_r[k..]));
                 let one = |k: usize| (mob_t[k], mob_r[k]);
-                self.apply_with::<K>(first, fx, fy, tau, lanes, one)
+                self.apply_with::<K, L>(first, fx, fy, tau, lanes, one)
             }
         }
     }
 
-    /// [`Velocities::apply`] with the mobilities (translational, rotational) of particles
-    /// first + k and first + k + 1 from `lanes(k)`, of first + k alone from `one(k)`.
+    /// [`Velocities::apply`] with the mobilities (translational, rotational) of the lanes'
+    /// particles first + k.. from `lanes(k)`, of first + k alone from `one(k)`.
     #[inline(always)]
-    fn apply_with<K: PairKernel>(
+    fn apply_with<K: PairKernel, L: Lanes>(
         &self,
         first: usize,
         fx: &mut [f64],
         fy: &mut [f64],
         tau: &mut [f64],
-        lanes: impl Fn(usize) -> (F2, F2),
+        lanes: impl Fn(usize) -> (L, L),
         one: impl Fn(usize) -> (f64, f64),
     ) -> Fastest {
         let len = fx.len();
@@ -693,50 +692,51 @@ impl Velocities<'_> {
         );
         let (fy, tau) = (&mut fy[..len], &mut tau[..len]);
         let (flow, host) = (&self.flow, &self.host);
-        // Two particles at a time in lanes (the velocities have the scalar form's bits): each
-        // lane keeps its own first fastest particle, and the two are combined as the scalar
-        // loop would have found them. Only the check's rounding differs: it sums the lanes
-        // apart, and whether it is finite is all it is for.
+        // The particles in lanes (the velocities have the scalar form's bits): each lane keeps
+        // its own first fastest particle, and the lanes' are combined as the scalar loop would
+        // have found them. Only the check's rounding differs: it sums the lanes apart, and
+        // whether it is finite is all it is for.
         let w_disk = host.omega(flow, 1.0, 0.0);
-        let (mut best, mut best_at, mut sums) = (F2::splat(0.0), F2::splat(0.0), F2::splat(0.0));
+        let (mut best, mut best_at, mut sums) = (L::splat(0.0), L::splat(0.0), L::splat(0.0));
         // The lanes' particle indices, counted in lanes (exact in f64 far beyond any N).
-        let mut at = F2::new(0.0, 1.0);
+        let (mut at, width) = (L::gather(|m| m as f64), L::splat(L::N as f64));
         let mut k = 0;
-        while k + 1 < len {
-            let l = k + 1;
-            let two = |c: &[f64]| F2::new(c[k], c[l]);
-            let (hx, hy) = flow.velocity2(two(x), two(y));
+        while k + L::N <= len {
+            let at_k = |c: &[f64]| L::load(&c[k..]);
+            let (hx, hy) = flow.velocity_lanes(at_k(x), at_k(y));
             let (mob, mob_r) = lanes(k);
-            let (ex, ey) = (two(fx) * mob, two(fy) * mob);
+            let (ex, ey) = (at_k(fx) * mob, at_k(fy) * mob);
             let (vx, vy) = (hx + ex, hy + ey);
             let e2 = ex * ex + ey * ey;
             let faster = e2.gt(best);
-            best = F2::select(faster, e2, best);
-            best_at = F2::select(faster, at, best_at);
+            best = L::select(faster, e2, best);
+            best_at = L::select(faster, at, best_at);
             // Kernels without torques are disks (beta = 0): the host rotation does not depend
             // on the orientation, and this is the same number the formula gives for every
             // particle.
             let w = if K::TORQUES {
-                host.omega2(flow, two(ux), two(uy)) + two(tau) * mob_r
+                host.omega_lanes(flow, at_k(ux), at_k(uy)) + at_k(tau) * mob_r
             } else {
-                F2::splat(w_disk)
+                L::splat(w_disk)
             };
-            (fx[k], fx[l]) = vx.lanes();
-            (fy[k], fy[l]) = vy.lanes();
-            (tau[k], tau[l]) = w.lanes();
+            vx.store(&mut fx[k..]);
+            vy.store(&mut fy[k..]);
+            w.store(&mut tau[k..]);
             sums = sums + (vx + vy + w);
-            at = at + F2::splat(2.0);
-            k += 2;
+            at = at + width;
+            k += L::N;
         }
-        let ((s0, s1), (at0, at1)) = (best.lanes(), best_at.lanes());
-        let (mut fastest, mut speed2) = if s1 > s0 || (s1 == s0 && at1 < at0) {
-            (at1 as usize, s1)
-        } else {
-            (at0 as usize, s0)
-        };
-        let (c0, c1) = sums.lanes();
-        let mut check = c0 + c1;
-        if k < len {
+        // The lanes' bests in index order of their particles: the fastest, the first of equals.
+        let (mut fastest, mut speed2) = (best_at.lane(0) as usize, best.lane(0));
+        let mut check = sums.lane(0);
+        for m in 1..L::N {
+            let (s, i) = (best.lane(m), best_at.lane(m) as usize);
+            if s > speed2 || (s == speed2 && i < fastest) {
+                (fastest, speed2) = (i, s);
+            }
+            check += sums.lane(m);
+        }
+        for k in k..len {
             let (hx, hy) = flow.velocity(x[k], y[k]);
             let (mob_t, mob_r) = one(k);
             let (ex, ey) = (fx[k] * mob_t, fy[k] * mob_t);
@@ -910,6 +910,46 @@ pub fn for_chunks<F: Fn(&mut Chunk<'_>) + Sync>(
             }
         }
     }
+}
+
+/// A per-particle update of the state's columns, written once over the lane types: the same
+/// operations lane by lane as one particle alone, so the same bits in any width.
+pub(crate) trait LaneUpdate: Sync {
+    /// Updates the chunk's particles, [`Lanes::N`] at a time, the last ones alone.
+    fn chunk<L: Lanes>(&self, c: &mut Chunk<'_>);
+}
+
+/// [`for_chunks`] of an update in lanes: four at a time ([`F4`]) with `AVX2`, in a function
+/// compiled for AVX2, else two ([`F2`]). The closure `for_chunks` calls is kept out of line by
+/// the compiler, so without a function of its own the step's AVX2 copy ran it as baseline code
+/// (two-operand SSE2, a copy before most operations: 16% of the disks' step, perf).
+///
+/// `AVX2` only from `Sim::advance_in::<_, true>`, which runs only below `Sim::advance_avx2`, on
+/// a processor checked for it (hence crate-private).
+#[inline(always)]
+pub(crate) fn update_in_lanes<U: LaneUpdate, const AVX2: bool>(
+    exec: Option<&dyn Executor>,
+    cols: &mut ColumnsMut<'_>,
+    update: &U,
+) {
+    for_chunks(exec, cols, &|c| {
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if AVX2 {
+            // SAFETY: with `AVX2` this runs below `Sim::advance_avx2` (above).
+            #[allow(unsafe_code)]
+            return unsafe { update_avx2(update, c) };
+        }
+        update.chunk::<F2>(c)
+    })
+}
+
+/// [`update_in_lanes`]'s AVX2 chunk.
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+#[target_feature(enable = "avx2")]
+#[inline(never)]
+#[allow(unsafe_code)]
+unsafe fn update_avx2<U: LaneUpdate>(update: &U, c: &mut Chunk<'_>) {
+    update.chunk::<F4>(c)
 }
 
 /// One worker's share of the force loop: its particles' force (then velocity) columns.
@@ -1198,9 +1238,14 @@ mod tests {
 
     #[test]
     fn velocities_in_lanes_are_the_scalar_loop_s() {
-        // The velocities' bits, the first fastest particle (ties in either lane, at the odd
-        // last one, or none faster than zero) and a finite check, against the scalar loop of
-        // the formulas, for odd and even counts, with and without torques.
+        crate::lanes::in_each_lane_type!(velocities_in_lanes_of);
+    }
+
+    /// The velocities' bits, the first fastest particle (ties between lanes, with the last
+    /// ones left to the scalar code, or none faster than zero) and a finite check, against the
+    /// scalar loop of the formulas, for every count up to 13 (every tail), with and without
+    /// torques, in lanes of type `L`.
+    fn velocities_in_lanes_of<L: Lanes>() {
         let flow = HostFlow {
             gxx: 0.01,
             gxy: 0.3,
@@ -1287,14 +1332,14 @@ mod tests {
             for torques in [true, false] {
                 let [mut fx, mut fy, mut tau] = forces;
                 let got = if torques {
-                    v.apply::<crate::contact::Spherocylinder>(
+                    v.apply::<crate::contact::Spherocylinder, L>(
                         0,
                         &mut fx[..len],
                         &mut fy[..len],
                         &mut tau[..len],
                     )
                 } else {
-                    v.apply::<crate::contact::Disk>(
+                    v.apply::<crate::contact::Disk, L>(
                         0,
                         &mut fx[..len],
                         &mut fy[..len],

@@ -9,7 +9,7 @@
 //! renormalisation remove the positive |P|^2: the same direction, three divisions fewer. Only
 //! + - * / sqrt are used, so the result is bit-reproducible.
 
-use crate::lanes::F2;
+use crate::lanes::Lanes;
 
 /// Rotates (ux, uy) counter-clockwise by `phi` radians.
 #[inline(always)]
@@ -38,53 +38,54 @@ pub fn apply_rotation(ux: f64, uy: f64, c: f64, s: f64) -> (f64, f64) {
     (rx * inv, ry * inv)
 }
 
-/// [`rotation_factors`] of two angles at once (the same bits in each lane).
+/// [`rotation_factors`] of [`Lanes::N`] angles at once (the same bits in each lane).
 #[inline(always)]
-fn rotation_factors2(phi: F2) -> (F2, F2) {
+fn rotation_factors_lanes<L: Lanes>(phi: L) -> (L, L) {
     let phi2 = phi * phi;
-    let pr = F2::splat(1.0) - phi2 * F2::splat(1.0 / 10.0);
-    let pi = phi * (F2::splat(0.5) - phi2 * F2::splat(1.0 / 120.0));
-    (pr * pr - pi * pi, F2::splat(2.0) * pr * pi)
+    let pr = L::splat(1.0) - phi2 * L::splat(1.0 / 10.0);
+    let pi = phi * (L::splat(0.5) - phi2 * L::splat(1.0 / 120.0));
+    (pr * pr - pi * pi, L::splat(2.0) * pr * pi)
 }
 
-/// [`apply_rotation`] of two vectors at once.
+/// [`apply_rotation`] of [`Lanes::N`] vectors at once.
 #[inline(always)]
-fn apply_rotation2(ux: F2, uy: F2, c: F2, s: F2) -> (F2, F2) {
+fn apply_rotation_lanes<L: Lanes>(ux: L, uy: L, c: L, s: L) -> (L, L) {
     let rx = c * ux - s * uy;
     let ry = s * ux + c * uy;
-    let inv = F2::splat(1.0) / (rx * rx + ry * ry).sqrt();
+    let inv = L::splat(1.0) / (rx * rx + ry * ry).sqrt();
     (rx * inv, ry * inv)
 }
 
 /// Turns every vector in place: (ux[i], uy[i]) = rotate(ux[i], uy[i], phi(i)), angle[i] += phi(i),
-/// two particles at a time (packed square roots and divisions; the same bits as [`rotate`]).
-/// `shared` gives the factors when every vector turns by the same angle (computed once).
+/// [`Lanes::N`] particles at a time (packed square roots and divisions; the same bits as
+/// [`rotate`]), the last ones alone. `shared` gives the factors when every vector turns by the
+/// same angle (computed once).
 #[inline(always)]
-pub fn rotate_columns<P: Fn(usize) -> f64>(
+pub fn rotate_columns<L: Lanes, P: Fn(usize) -> f64>(
     ux: &mut [f64],
     uy: &mut [f64],
     angle: &mut [f64],
     phi: P,
     shared: Option<(f64, f64)>,
 ) {
-    turn::<true, P>(ux, uy, angle, phi, shared)
+    turn::<L, true, P>(ux, uy, angle, phi, shared)
 }
 
 /// [`rotate_columns`] without the angles: for a stage that turns the orientations only (the
 /// predictor of Heun's method).
 #[inline(always)]
-pub fn turn_columns<P: Fn(usize) -> f64>(
+pub fn turn_columns<L: Lanes, P: Fn(usize) -> f64>(
     ux: &mut [f64],
     uy: &mut [f64],
     phi: P,
     shared: Option<(f64, f64)>,
 ) {
-    turn::<false, P>(ux, uy, &mut [], phi, shared)
+    turn::<L, false, P>(ux, uy, &mut [], phi, shared)
 }
 
 /// [`rotate_columns`], the angles only `WITH_ANGLE`.
 #[inline(always)]
-fn turn<const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
+fn turn<L: Lanes, const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
     ux: &mut [f64],
     uy: &mut [f64],
     angle: &mut [f64],
@@ -95,23 +96,21 @@ fn turn<const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
     let uy = &mut uy[..n];
     let angle = if WITH_ANGLE { &mut angle[..n] } else { angle };
     let mut k = 0;
-    while k + 1 < n {
-        let l = k + 1;
-        let (p, q) = (phi(k), phi(l));
+    while k + L::N <= n {
+        let p = L::gather(|m| phi(k + m));
         let (c, s) = match shared {
-            Some((c, s)) => (F2::splat(c), F2::splat(s)),
-            None => rotation_factors2(F2::new(p, q)),
+            Some((c, s)) => (L::splat(c), L::splat(s)),
+            None => rotation_factors_lanes(p),
         };
-        let (rx, ry) = apply_rotation2(F2::new(ux[k], ux[l]), F2::new(uy[k], uy[l]), c, s);
-        (ux[k], ux[l]) = rx.lanes();
-        (uy[k], uy[l]) = ry.lanes();
+        let (rx, ry) = apply_rotation_lanes(L::load(&ux[k..]), L::load(&uy[k..]), c, s);
+        rx.store(&mut ux[k..]);
+        ry.store(&mut uy[k..]);
         if WITH_ANGLE {
-            angle[k] += p;
-            angle[l] += q;
+            (L::load(&angle[k..]) + p).store(&mut angle[k..]);
         }
-        k += 2;
+        k += L::N;
     }
-    if k < n {
+    for k in k..n {
         let p = phi(k);
         let (c, s) = shared.unwrap_or_else(|| rotation_factors(p));
         (ux[k], uy[k]) = apply_rotation(ux[k], uy[k], c, s);
@@ -125,14 +124,15 @@ fn turn<const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
 mod tests {
     use super::*;
 
-    #[test]
-    fn columns_turn_like_single_vectors() {
+    /// Seven vectors (and fewer, for every length of the tail left to the scalar code) turned
+    /// in lanes of type `L`: the bits of turning each alone.
+    fn columns_turn_like_single_vectors_in<L: Lanes>() {
         let n = 7;
         let ux0: [f64; 7] = [1.0, 0.6, -0.8, 0.0, 0.28, -0.96, 0.6];
         let uy0: [f64; 7] = [0.0, 0.8, 0.6, 1.0, 0.96, 0.28, -0.8];
         let phis = [0.01, -0.02, 3e-4, 0.1, -1e-6, 0.05, 0.2];
         let (mut ux, mut uy, mut angle) = (ux0, uy0, [0.5; 7]);
-        rotate_columns(&mut ux, &mut uy, &mut angle, |i| phis[i], None);
+        rotate_columns::<L, _>(&mut ux, &mut uy, &mut angle, |i| phis[i], None);
         for i in 0..n {
             let (x, y) = rotate(ux0[i], uy0[i], phis[i]);
             assert_eq!(
@@ -143,7 +143,7 @@ mod tests {
         }
         let f = rotation_factors(0.03);
         let (mut ux, mut uy) = (ux0, uy0);
-        rotate_columns(&mut ux, &mut uy, &mut angle, |_| 0.03, Some(f));
+        rotate_columns::<L, _>(&mut ux, &mut uy, &mut angle, |_| 0.03, Some(f));
         for i in 0..n {
             let (x, y) = rotate(ux0[i], uy0[i], 0.03);
             assert_eq!(
@@ -151,10 +151,10 @@ mod tests {
                 (x.to_bits(), y.to_bits())
             );
         }
-        // Without the angles: the same vectors, for an odd and an even count.
-        for m in [n, n - 1] {
+        // Without the angles: the same vectors, for each count from n - 3 to n.
+        for m in n - 3..=n {
             let (mut ux, mut uy) = (ux0, uy0);
-            turn_columns(&mut ux[..m], &mut uy[..m], |i| phis[i], None);
+            turn_columns::<L, _>(&mut ux[..m], &mut uy[..m], |i| phis[i], None);
             for i in 0..n {
                 let (x, y) = if i < m {
                     rotate(ux0[i], uy0[i], phis[i])
@@ -167,6 +167,11 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn columns_turn_like_single_vectors() {
+        crate::lanes::in_each_lane_type!(columns_turn_like_single_vectors_in);
     }
 
     #[test]

@@ -14,13 +14,15 @@ use crate::dynamics::{HostFlow, HostRotation};
 use crate::error::Error;
 use crate::implicit::{self, Both, Recorder, System, Vec3};
 use crate::init;
-use crate::lanes::F2;
+use crate::lanes::Lanes;
 use crate::lees_edwards::{advance_offset, LeesEdwards};
 use crate::neighbours::{ListSettings, NeighbourList};
 use crate::observe::{
     ContactStats, Nematic, NoObserver, Pair, PairObserver, Sample, CROSSING_FRACTION,
 };
-use crate::parallel::{self, Executor, Fastest, PairLoop, Split, TwoSizes, Velocities};
+use crate::parallel::{
+    self, Chunk, Executor, Fastest, LaneUpdate, PairLoop, Split, TwoSizes, Velocities,
+};
 use crate::rotation::{rotate, rotate_columns, rotation_factors, turn_columns};
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
@@ -1912,14 +1914,13 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         }
         let n = self.n();
         if S::STAGES == 1 {
-            let c = &mut self.cols;
-            let shared = shared_factors::<K>(n, || dt * self.w[0]);
-            let (vx, vy, w) = (&*self.vx, &*self.vy, &*self.w);
-            parallel::for_chunks(self.par, c, &|c| {
-                let a = c.first;
-                move_columns(&bx1, dt, c.x, c.y, &vx[a..], &vy[a..]);
-                rotate_columns(c.ux, c.uy, c.angle, |k| dt * w[a + k], shared);
-            });
+            let update = EulerMove {
+                bx: bx1,
+                dt,
+                shared: shared_factors::<K>(n, || dt * self.w[0]),
+                v: [&*self.vx, &*self.vy, &*self.w],
+            };
+            parallel::update_in_lanes::<_, AVX2>(self.par, &mut self.cols, &update);
         } else if S::STAGES == 4 {
             self.rk4_stages::<AVX2>(dt, strain0, dstrain, &bx1)?;
         } else {
@@ -1927,19 +1928,13 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             self.save_start();
             {
                 let [xs, ys, _, _, vx0, vy0, w0, ..] = &self.saved;
-                let (xs, ys, vx0, vy0, w0) = (&**xs, &**ys, &**vx0, &**vy0, &**w0);
-                let shared = shared_factors::<K>(n, || dt * w0[0]);
-                // The orientations are still those of the start (saved, not yet changed): they
-                // turn in place, two at a time.
-                parallel::for_chunks(self.par, &mut self.cols, &|c| {
-                    let a = c.first;
-                    for k in 0..c.x.len() {
-                        let i = a + k;
-                        c.x[k] = xs[i] + dt * vx0[i];
-                        c.y[k] = ys[i] + dt * vy0[i];
-                    }
-                    turn_columns(c.ux, c.uy, |k| dt * w0[a + k], shared);
-                });
+                let predict = HeunPredict {
+                    dt,
+                    shared: shared_factors::<K>(n, || dt * w0[0]),
+                    start: [&**xs, &**ys],
+                    v0: [&**vx0, &**vy0, &**w0],
+                };
+                parallel::update_in_lanes::<_, AVX2>(self.par, &mut self.cols, &predict);
             }
             if let Err(e) = self.evaluate::<_, AVX2>(&bx1, strain1, &mut NoObserver) {
                 self.restore_saved();
@@ -1948,22 +1943,15 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             // Corrector: q(t + dt) = q + (dt/2)(V(q, t) + V(q*, t + dt)).
             let h = 0.5 * dt;
             let [xs, ys, uxs, uys, vx0, vy0, w0, ..] = &self.saved;
-            let c = &mut self.cols;
-            let shared = shared_factors::<K>(n, || h * (w0[0] + self.w[0]));
-            let (xs, ys, uxs, uys, vx0, vy0, w0) =
-                (&**xs, &**ys, &**uxs, &**uys, &**vx0, &**vy0, &**w0);
-            let (vx, vy, w) = (&*self.vx, &*self.vy, &*self.w);
-            parallel::for_chunks(self.par, c, &|c| {
-                let a = c.first;
-                for k in 0..c.x.len() {
-                    let i = a + k;
-                    (c.x[k], c.y[k]) =
-                        bx1.wrap(xs[i] + h * (vx0[i] + vx[i]), ys[i] + h * (vy0[i] + vy[i]));
-                }
-                c.ux.copy_from_slice(&uxs[a..a + c.ux.len()]);
-                c.uy.copy_from_slice(&uys[a..a + c.uy.len()]);
-                rotate_columns(c.ux, c.uy, c.angle, |k| h * (w0[a + k] + w[a + k]), shared);
-            });
+            let correct = HeunCorrect {
+                bx: bx1,
+                h,
+                shared: shared_factors::<K>(n, || h * (w0[0] + self.w[0])),
+                start: [&**xs, &**ys, &**uxs, &**uys],
+                v0: [&**vx0, &**vy0, &**w0],
+                v: [&*self.vx, &*self.vy, &*self.w],
+            };
+            parallel::update_in_lanes::<_, AVX2>(self.par, &mut self.cols, &correct);
         }
         self.advance_clock(dt, &bx1);
         self.add_step_drift();
@@ -2008,27 +1996,114 @@ fn add_pair<K: PairKernel>(
     }
 }
 
-/// One Euler move of a chunk's positions, wrapped into the box: (x, y) = wrap(x + dt vx,
-/// y + dt vy), two particles at a time in lanes ([`LeesEdwards::wrap2`], the scalar form's
-/// bits).
-#[inline(always)]
-fn move_columns(bx: &LeesEdwards, dt: f64, x: &mut [f64], y: &mut [f64], vx: &[f64], vy: &[f64]) {
-    let n = x.len();
-    let (y, vx, vy) = (&mut y[..n], &vx[..n], &vy[..n]);
-    let dt2 = F2::splat(dt);
-    let mut k = 0;
-    while k + 1 < n {
-        let l = k + 1;
-        let (px, py) = bx.wrap2(
-            F2::new(x[k], x[l]) + dt2 * F2::new(vx[k], vx[l]),
-            F2::new(y[k], y[l]) + dt2 * F2::new(vy[k], vy[l]),
-        );
-        (x[k], x[l]) = px.lanes();
-        (y[k], y[l]) = py.lanes();
-        k += 2;
+/// Euler's update: q += dt V(q) for the velocities `v` (vx, vy, omega), the positions wrapped
+/// into the box `bx` after the step, the orientations turned and their angles advanced.
+struct EulerMove<'v> {
+    bx: LeesEdwards,
+    dt: f64,
+    /// [`shared_factors`] of the step's turn.
+    shared: Option<(f64, f64)>,
+    v: [&'v [f64]; 3],
+}
+
+impl LaneUpdate for EulerMove<'_> {
+    #[inline(always)]
+    fn chunk<L: Lanes>(&self, c: &mut Chunk<'_>) {
+        let (a, dt, [vx, vy, w]) = (c.first, self.dt, self.v);
+        let n = c.x.len();
+        let (x, y, vx, vy) = (&mut *c.x, &mut c.y[..n], &vx[a..a + n], &vy[a..a + n]);
+        let dtl = L::splat(dt);
+        let mut k = 0;
+        while k + L::N <= n {
+            let (px, py) = self.bx.wrap_lanes(
+                L::load(&x[k..]) + dtl * L::load(&vx[k..]),
+                L::load(&y[k..]) + dtl * L::load(&vy[k..]),
+            );
+            px.store(&mut x[k..]);
+            py.store(&mut y[k..]);
+            k += L::N;
+        }
+        for k in k..n {
+            (x[k], y[k]) = self.bx.wrap(x[k] + dt * vx[k], y[k] + dt * vy[k]);
+        }
+        rotate_columns::<L, _>(c.ux, c.uy, c.angle, |k| dt * w[a + k], self.shared);
     }
-    if k < n {
-        (x[k], y[k]) = bx.wrap(x[k] + dt * vx[k], y[k] + dt * vy[k]);
+}
+
+/// Heun's predictor: q* = q + dt V(q, t) from the saved start (x, y) and velocities `v0`,
+/// left unwrapped so that V(q*) uses the same image. The orientations are still those of the
+/// start (saved, not yet changed): they turn in place; the angles wait for the corrector.
+struct HeunPredict<'v> {
+    dt: f64,
+    shared: Option<(f64, f64)>,
+    start: [&'v [f64]; 2],
+    v0: [&'v [f64]; 3],
+}
+
+impl LaneUpdate for HeunPredict<'_> {
+    #[inline(always)]
+    fn chunk<L: Lanes>(&self, c: &mut Chunk<'_>) {
+        let (a, dt, [xs, ys], [vx0, vy0, w0]) = (c.first, self.dt, self.start, self.v0);
+        let n = c.x.len();
+        let (y, xs, ys) = (&mut c.y[..n], &xs[a..a + n], &ys[a..a + n]);
+        let (vx0, vy0) = (&vx0[a..a + n], &vy0[a..a + n]);
+        // A plain loop: the compiler puts it in lanes of the function's instruction set.
+        for k in 0..n {
+            c.x[k] = xs[k] + dt * vx0[k];
+            y[k] = ys[k] + dt * vy0[k];
+        }
+        turn_columns::<L, _>(c.ux, c.uy, |k| dt * w0[a + k], self.shared);
+    }
+}
+
+/// Heun's corrector: q(t + dt) = q + (dt/2)(V(q, t) + V(q*, t + dt)) from the saved start
+/// (x, y, ux, uy), the start's velocities `v0` and the predicted point's `v`, the positions
+/// wrapped into the box `bx` after the step.
+struct HeunCorrect<'v> {
+    bx: LeesEdwards,
+    /// dt / 2.
+    h: f64,
+    shared: Option<(f64, f64)>,
+    start: [&'v [f64]; 4],
+    v0: [&'v [f64]; 3],
+    v: [&'v [f64]; 3],
+}
+
+impl LaneUpdate for HeunCorrect<'_> {
+    #[inline(always)]
+    fn chunk<L: Lanes>(&self, c: &mut Chunk<'_>) {
+        let (a, h, n) = (c.first, self.h, c.x.len());
+        let r = a..a + n;
+        let ([xs, ys, uxs, uys], [vx0, vy0, w0], [vx, vy, w]) = (self.start, self.v0, self.v);
+        let (x, y) = (&mut *c.x, &mut c.y[..n]);
+        let (xs, ys, vx0, vy0) = (
+            &xs[r.clone()],
+            &ys[r.clone()],
+            &vx0[r.clone()],
+            &vy0[r.clone()],
+        );
+        let (vx, vy) = (&vx[r.clone()], &vy[r.clone()]);
+        let hl = L::splat(h);
+        let mut k = 0;
+        while k + L::N <= n {
+            let at = |c: &[f64]| L::load(&c[k..]);
+            let (px, py) = self.bx.wrap_lanes(
+                at(xs) + hl * (at(vx0) + at(vx)),
+                at(ys) + hl * (at(vy0) + at(vy)),
+            );
+            px.store(&mut x[k..]);
+            py.store(&mut y[k..]);
+            k += L::N;
+        }
+        for k in k..n {
+            (x[k], y[k]) = self
+                .bx
+                .wrap(xs[k] + h * (vx0[k] + vx[k]), ys[k] + h * (vy0[k] + vy[k]));
+        }
+        c.ux.copy_from_slice(&uxs[r.clone()]);
+        c.uy.copy_from_slice(&uys[r]);
+        let phi = |k: usize| h * (w0[a + k] + w[a + k]);
+        rotate_columns::<L, _>(c.ux, c.uy, c.angle, phi, self.shared);
     }
 }
 
