@@ -238,6 +238,18 @@ pub trait PairKernel: Copy + Sync {
     fn listed(&self, dr: DVec2, ui: DVec2, uj: DVec2, di: f64, dj: f64) -> Contact {
         self.contact(dr, ui, uj, di, dj).unwrap_or(Contact::APART)
     }
+    /// Whether the force of a listed pair depends on its separation and the two diameters only
+    /// (the disks): the step's AVX2 copy then evaluates the listed pairs four consecutive list
+    /// entries at a time ([`PairKernel::central_lanes`]). Only a choice of speed.
+    const CENTRAL: bool = false;
+    /// For a [`PairKernel::CENTRAL`] kernel: [`PairKernel::listed`] of pairs in lanes from their
+    /// separations (dx, dy) and diameters, as [k, r, d]: the force is k (dx, dy), r and d are the
+    /// contact's (the same bits lane by lane). Other kernels are never evaluated so and get zero
+    /// force here.
+    #[inline(always)]
+    fn central_lanes<L: Lanes>(&self, _dx: L, _dy: L, _di: L, _dj: L) -> [L; 3] {
+        [L::splat(0.0); 3]
+    }
     /// Whether the loops that only need forces evaluate the listed pairs two at a time with
     /// [`PairKernel::listed2`], every test a lane mask. A choice of speed made per scene (the
     /// kernel type), so a scene without lanes compiles no lane code into its loop.
@@ -308,6 +320,19 @@ impl PairKernel for Disk {
     #[inline(always)]
     fn reach(&self, di: f64, dj: f64) -> f64 {
         0.5 * (di + dj)
+    }
+
+    const CENTRAL: bool = true;
+
+    /// [`Disk::listed`] lane by lane, in the same operations.
+    #[inline(always)]
+    fn central_lanes<L: Lanes>(&self, dx: L, dy: L, di: L, dj: L) -> [L; 3] {
+        let d = L::splat(0.5) * (di + dj);
+        let r2 = dx * dx + dy * dy;
+        let r = r2.sqrt();
+        let k = L::splat(K_E) * (d - r) / (d * d * r);
+        let touch = r2.lt(d * d).and(r.gt(L::splat(CROSSING_FRACTION) * d));
+        [L::select(touch, -k, L::splat(0.0)), r, d]
     }
 
     /// The pairs that touch, with [`Disk::listed`]'s numbers (so the two agree by construction).
@@ -712,6 +737,53 @@ mod tests {
                 assert_eq!(four, (2 * touching, 2 * apart), "alpha {alpha}");
             }
         }
+    }
+
+    /// Disks in lanes: every separation (coincident, within the crossing fraction, at d, just
+    /// inside, overlapping, apart, NaN) in every lane beside others, against `Disk::listed`.
+    fn disk_lanes_of<L: Lanes>() {
+        let (di, dj) = (1.0, 1.4);
+        let d = 0.5 * (di + dj);
+        let drs = [
+            (0.0, 0.0),
+            (1e-13, 0.0),
+            (0.0, -2e-12),
+            (d, 0.0),
+            (0.0, d * (1.0 - f64::EPSILON)),
+            (0.6, 0.7),
+            (0.2, -1.1),
+            (-0.9, -0.3),
+            (3.0, 0.5),
+            (f64::NAN, 0.1),
+        ];
+        let count = drs.len() * drs.len();
+        for (a, b) in (0..count).flat_map(|a| (0..count).map(move |b| (a, b))) {
+            let at = |m: usize| drs[(a + m * b) % count % drs.len()];
+            let size = |m: usize| if (a + m) % 2 == 0 { (di, dj) } else { (dj, di) };
+            let (dx, dy) = (L::gather(|m| at(m).0), L::gather(|m| at(m).1));
+            let [k, r, dd] =
+                Disk.central_lanes(dx, dy, L::gather(|m| size(m).0), L::gather(|m| size(m).1));
+            for m in 0..L::N {
+                let (x, y) = at(m);
+                let c = Disk.listed(DVec2::new(x, y), DVec2::X, DVec2::Y, size(m).0, size(m).1);
+                assert_eq!(
+                    [
+                        dx.lane(m) * k.lane(m),
+                        dy.lane(m) * k.lane(m),
+                        r.lane(m),
+                        dd.lane(m)
+                    ]
+                    .map(f64::to_bits),
+                    [c.force.x, c.force.y, c.r, c.d].map(f64::to_bits),
+                    "{x} {y}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn disks_in_lanes_are_listed_lane_by_lane() {
+        crate::lanes::in_each_lane_type!(disk_lanes_of);
     }
 
     #[test]

@@ -131,6 +131,10 @@ mod imp {
         pub fn complement(self) -> M2 {
             M2(unsafe { _mm_xor_pd(self.0, _mm_castsi128_pd(_mm_set1_epi32(-1))) })
         }
+        #[inline(always)]
+        pub fn any(self) -> bool {
+            unsafe { _mm_movemask_pd(self.0) != 0 }
+        }
     }
 }
 
@@ -233,6 +237,10 @@ mod imp {
         #[inline(always)]
         pub fn complement(self) -> M2 {
             M2(unsafe { vreinterpretq_u64_u32(vmvnq_u32(vreinterpretq_u32_u64(self.0))) })
+        }
+        #[inline(always)]
+        pub fn any(self) -> bool {
+            unsafe { vmaxvq_u32(vreinterpretq_u32_u64(self.0)) != 0 }
         }
     }
 }
@@ -340,6 +348,10 @@ mod imp {
         pub fn complement(self) -> M2 {
             M2(!self.0, !self.1)
         }
+        #[inline(always)]
+        pub fn any(self) -> bool {
+            self.0 || self.1
+        }
     }
 }
 
@@ -421,6 +433,8 @@ pub trait Lanes:
 pub trait LaneMask: Copy {
     fn and(self, o: Self) -> Self;
     fn complement(self) -> Self;
+    /// Whether the mask holds in some lane.
+    fn any(self) -> bool;
 }
 
 /// [`Lanes`] and [`LaneMask`] from the inherent methods of the same names.
@@ -476,6 +490,10 @@ macro_rules! lanes_from_inherent {
             #[inline(always)]
             fn complement(self) -> $m {
                 $m::complement(self)
+            }
+            #[inline(always)]
+            fn any(self) -> bool {
+                $m::any(self)
             }
         }
     };
@@ -584,6 +602,10 @@ mod wide {
         #[inline(always)]
         pub fn complement(self) -> M4 {
             M4(unsafe { _mm256_xor_pd(self.0, _mm256_castsi256_pd(_mm256_set1_epi32(-1))) })
+        }
+        #[inline(always)]
+        pub fn any(self) -> bool {
+            unsafe { _mm256_movemask_pd(self.0) != 0 }
         }
     }
 }
@@ -729,6 +751,9 @@ mod tests {
                 // minpd / maxpd's definitions, NaN and signed zeros included.
                 same(F2::lesser(x, y), sel(a < b, b < a));
                 same(F2::greater(x, y), sel(a > b, b > a));
+                assert_eq!(x.gt(y).any(), a > b || b > a, "{a} {b}");
+                assert_eq!(x.ne(x).any(), a.is_nan() || b.is_nan(), "{a} {b}");
+                assert!(!x.gt(y).and(x.le(y)).any());
             }
         }
     }
@@ -795,6 +820,11 @@ mod tests {
                 same(pick(x.ge(y).and(x.le(y))), &|p, q| sel(p == q, p, q), "==");
                 same(F4::lesser(x, y), &|p, q| sel(p < q, p, q), "lesser");
                 same(F4::greater(x, y), &|p, q| sel(p > q, p, q), "greater");
+                // any: some lane holds (one lane at a time, all, none).
+                let lanes_gt = (0..4).filter(|&k| a(k) > b(k)).count();
+                assert_eq!(x.gt(y).any(), lanes_gt > 0, "any of >");
+                assert_eq!(x.ne(x).any(), (0..4).any(|k| a(k).is_nan()), "any of NaN");
+                assert!(!x.gt(y).and(x.le(y)).any());
             }
         }
     }

@@ -77,6 +77,27 @@ impl LeesEdwards {
         (dx, dy)
     }
 
+    /// [`LeesEdwards::separation`] of [`Lanes::N`] pairs, one per lane, without branches: the
+    /// image corrections are chosen by lane masks as in [`LeesEdwards::wrap_lanes`] (d - (-L) is
+    /// d + L, d - 0 is d), so each lane has the bits of the scalar form.
+    #[inline(always)]
+    pub fn separation_lanes<L: Lanes>(&self, xi: L, yi: L, xj: L, yj: L) -> (L, L) {
+        let (dx, dy) = (xj - xi, yj - yi);
+        let (up, down) = (
+            dy.gt(L::splat(self.half_ly)),
+            dy.lt(L::splat(-self.half_ly)),
+        );
+        let (dx, dy) = (
+            dx - image::<L>(up, down, self.shift),
+            dy - image::<L>(up, down, self.ly),
+        );
+        let (right, left) = (
+            dx.gt(L::splat(self.half_lx)),
+            dx.lt(L::splat(-self.half_lx)),
+        );
+        (dx - image::<L>(right, left, self.lx), dy)
+    }
+
     /// Maps a point back into the box. Crossing the top moves it to the bottom and back by the
     /// image offset, so the host velocity it sees changes by -gdot L: that is the Lees-Edwards image.
     #[inline(always)]
@@ -102,22 +123,26 @@ impl LeesEdwards {
     /// each lane has the bits of the scalar form.
     #[inline(always)]
     pub fn wrap_lanes<L: Lanes>(&self, x: L, y: L) -> (L, L) {
-        let zero = L::splat(0.0);
-        let image = |above: L::Mask, below: L::Mask, length: f64| {
-            L::select(
-                below,
-                L::splat(-length),
-                L::select(above, L::splat(length), zero),
-            )
-        };
         let (up, down) = (y.ge(L::splat(self.half_ly)), y.lt(L::splat(-self.half_ly)));
         let (x, y) = (
-            x - image(up, down, self.shift),
-            y - image(up, down, self.ly),
+            x - image::<L>(up, down, self.shift),
+            y - image::<L>(up, down, self.ly),
         );
         let (right, left) = (x.ge(L::splat(self.half_lx)), x.lt(L::splat(-self.half_lx)));
-        (x - image(right, left, self.lx), y)
+        (x - image::<L>(right, left, self.lx), y)
     }
+}
+
+/// The image correction of the lanes' coordinates, one lane each: `length` where `above`,
+/// -`length` where `below`, zero elsewhere (subtracted: x - (-L) is x + L, x - 0 is x, so each
+/// lane has the scalar form's bits).
+#[inline(always)]
+fn image<L: Lanes>(above: L::Mask, below: L::Mask, length: f64) -> L {
+    L::select(
+        below,
+        L::splat(-length),
+        L::select(above, L::splat(length), L::splat(0.0)),
+    )
 }
 
 /// Advances the image offset by a strain increment and wraps it into [-1/2, 1/2) by subtracting 1.
@@ -192,6 +217,60 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Separations inside, on and just past half of every side, beyond, signed zeros and NaN,
+    /// from points off both sides; each in every lane beside others.
+    fn separation_in_lanes_of<L: Lanes>() {
+        for bx in [
+            LeesEdwards::new(10.0, 0.3),
+            LeesEdwards::new(7.5, -0.5),
+            LeesEdwards::rect(12.0, 3.0, 0.0),
+        ] {
+            let (hx, hy) = (bx.half_lx, bx.half_ly);
+            let ds = [
+                0.0,
+                -0.0,
+                0.3,
+                -1.7,
+                hx,
+                -hx,
+                hy,
+                -hy,
+                hx + 1e-9,
+                -hy - 0.2,
+                1.2 * hx,
+                1.5 * hy,
+                -1.5 * hx,
+                f64::NAN,
+            ];
+            let count = ds.len() * ds.len();
+            let sep = |k: usize| (ds[k % count % ds.len()], ds[k % count / ds.len()]);
+            for (a, b) in (0..count).flat_map(|a| (0..count).map(move |b| (a, b))) {
+                let at = |m: usize| sep(a + m * b);
+                // Lane m: from (xi, yi) = (0.25 m - 1, 0.5) to that point plus the separation.
+                let from = |m: usize| (0.25 * m as f64 - 1.0, 0.5);
+                let to = |m: usize| (from(m).0 + at(m).0, from(m).1 + at(m).1);
+                let (dx, dy) = bx.separation_lanes(
+                    L::gather(|m| from(m).0),
+                    L::gather(|m| from(m).1),
+                    L::gather(|m| to(m).0),
+                    L::gather(|m| to(m).1),
+                );
+                for m in 0..L::N {
+                    let (sx, sy) = bx.separation(from(m).0, from(m).1, to(m).0, to(m).1);
+                    assert_eq!(
+                        (dx.lane(m).to_bits(), dy.lane(m).to_bits()),
+                        (sx.to_bits(), sy.to_bits())
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn separation_in_lanes_has_the_scalar_bits() {
+        crate::lanes::in_each_lane_type!(separation_in_lanes_of);
     }
 
     #[test]

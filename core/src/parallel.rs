@@ -29,7 +29,7 @@ use crate::contact::{Contact, LaneTouch, PairKernel, PairLanes, Touch};
 use crate::dynamics::{HostFlow, HostRotation};
 #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
 use crate::lanes::F4;
-use crate::lanes::{Lanes, F2};
+use crate::lanes::{LaneMask, Lanes, F2};
 use crate::lees_edwards::LeesEdwards;
 use crate::state::{Columns, ColumnsMut};
 
@@ -91,6 +91,149 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         self.one_stage::<true, W, _>(rows, want, |i, j, _, c| f(i, j, c))
     }
 
+    /// [`PairLoop::add_forces`] of a [`PairKernel::CENTRAL`] kernel (the disks) into the force
+    /// columns, `fx[i] += F`, `fx[j] -= F` (and y) for every listed pair in list order, in the
+    /// step's AVX2 copy: four consecutive entries at a time, in lanes from their rows and
+    /// columns ([`PairKernel::central_lanes`]), the same sums as the loop of
+    /// [`PairKernel::listed`]. `None` where there is no such loop (another kernel, the baseline
+    /// copy): then [`PairLoop::add_forces`] is the loop.
+    #[inline(always)]
+    #[allow(unsafe_code)]
+    pub fn add_central_forces(
+        &self,
+        rows: Range<usize>,
+        fx: &mut [f64],
+        fy: &mut [f64],
+    ) -> Option<Result<(), TooClose>> {
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if AVX2 && K::CENTRAL {
+            // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
+            return Some(unsafe { self.central_forces_avx2(rows, fx, fy) });
+        }
+        let _ = (rows, fx, fy);
+        None
+    }
+
+    /// [`PairLoop::add_central_forces`] in four lanes, compiled for AVX2.
+    #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+    #[target_feature(enable = "avx2")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn central_forces_avx2(
+        &self,
+        rows: Range<usize>,
+        fx: &mut [f64],
+        fy: &mut [f64],
+    ) -> Result<(), TooClose> {
+        self.central_forces_in_lanes::<F4>(rows, fx, fy)
+    }
+
+    /// [`PairLoop::add_central_forces`] in lanes of type `L`: each group of `L::N` consecutive
+    /// entries whose rows follow from their steps (none saturated) in lanes, the others (a
+    /// group with a saturated step, the last few entries) one at a time. (Used in the AVX2
+    /// copy only; the tests run it in two lanes everywhere.)
+    #[inline(always)]
+    #[cfg_attr(
+        not(all(target_arch = "x86_64", not(feature = "soft-float"))),
+        allow(dead_code)
+    )]
+    fn central_forces_in_lanes<L: Lanes>(
+        &self,
+        rows: Range<usize>,
+        fx: &mut [f64],
+        fy: &mut [f64],
+    ) -> Result<(), TooClose> {
+        const MAX_LANES: usize = 4;
+        let c = &self.cols;
+        let n = c.x.len();
+        let (x, y, dia) = (&c.x[..n], &c.y[..n], &c.diameter[..n]);
+        let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
+        // The start of [`PairLoop::one_stage`]'s walk, written out: a function for both cost 6%
+        // more instructions in its loop and 5% in this one (cachegrind, disks).
+        let (p0, p1) = (
+            self.row_start[rows.start] as usize,
+            self.row_start[rows.end] as usize,
+        );
+        let (nbrs, advance) = (&self.nbrs[p0..p1], &self.advance[p0..p1]);
+        let mut i = rows.start;
+        while i < rows.end && self.row_start[i + 1] as usize <= p0 {
+            i += 1;
+        }
+        let min_fraction = L::splat(self.min_fraction);
+        let (mut at, mut to) = ([0usize; MAX_LANES], [0usize; MAX_LANES]);
+        let mut e = 0;
+        while e < nbrs.len() {
+            let lanes = e + L::N <= nbrs.len();
+            let mut next = i;
+            let mut saturated = !lanes;
+            if lanes {
+                for m in 0..L::N {
+                    let j = nbrs[e + m] as usize;
+                    assert!(next < n && j < n);
+                    (at[m], to[m]) = (next, j);
+                    let step = advance[e + m];
+                    saturated |= step == u8::MAX;
+                    next += step as usize;
+                }
+            }
+            if saturated {
+                // One entry alone: the scalar loop's operations.
+                let j = nbrs[e] as usize;
+                assert!(i < n && j < n);
+                let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
+                let dr = DVec2::new(dx, dy);
+                let c = self.kernel.listed(dr, DVec2::X, DVec2::X, dia[i], dia[j]);
+                if c.r < self.min_fraction * c.d {
+                    return Err((i, j, c.overlap()));
+                }
+                fx[i] += c.force.x;
+                fy[i] += c.force.y;
+                fx[j] -= c.force.x;
+                fy[j] -= c.force.y;
+                let step = advance[e];
+                i += step as usize;
+                if step == u8::MAX {
+                    let next = p0 + e + 1;
+                    while i < n && self.row_start[i + 1] as usize <= next {
+                        i += 1;
+                    }
+                }
+                e += 1;
+                continue;
+            }
+            let column = |c: &[f64], of: &[usize; MAX_LANES]| L::gather(|m| c[of[m]]);
+            let (dx, dy) = self.bx.separation_lanes(
+                column(x, &at),
+                column(y, &at),
+                column(x, &to),
+                column(y, &to),
+            );
+            let [k, r, d] = self
+                .kernel
+                .central_lanes(dx, dy, column(dia, &at), column(dia, &to));
+            if r.lt(min_fraction * d).any() {
+                // The first of them, as the scalar loop would have stopped there.
+                for m in 0..L::N {
+                    let (r, d) = (r.lane(m), d.lane(m));
+                    if r < self.min_fraction * d {
+                        return Err((at[m], to[m], 1.0 - r / d));
+                    }
+                }
+            }
+            let (gx, gy) = (dx * k, dy * k);
+            for m in 0..L::N {
+                let (a, b, px, py) = (at[m], to[m], gx.lane(m), gy.lane(m));
+                fx[a] += px;
+                fy[a] += py;
+                fx[b] -= px;
+                fy[b] -= py;
+            }
+            i = next;
+            e += L::N;
+        }
+        Ok(())
+    }
+
     /// The one-stage loop of [`PairLoop::for_rows`] and [`PairLoop::add_forces`]; with
     /// `EVERY_LISTED` a branch-free kernel's contact of every listed pair.
     #[inline(always)]
@@ -114,6 +257,8 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             &c.uy[..n],
             &c.diameter[..n],
         );
+        // One flat loop over the entries of the rows, the row carried along by the row steps:
+        // no loop per row, whose end is hard to predict (see the neighbours module).
         // One flat loop over the entries of the rows, the row carried along by the row steps:
         // no loop per row, whose end is hard to predict (see the neighbours module).
         let (p0, p1) = (
@@ -1464,15 +1609,14 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_flat_walk_shows_every_row_s_entries_in_order_across_long_empty_stretches() {
-        use crate::neighbours::fill_advance;
-        use crate::state::ColumnsMut;
-        let n = 2000;
-        let (mut row_start, mut nbrs) = list(n, 5, 30);
-        // Empty stretches of 254, 255, 256 and 600 rows (the row step saturates at 255), and
-        // the last rows empty.
-        for (from, len) in [(100, 254), (400, 255), (700, 256), (1000, 600), (1900, 100)] {
+    /// Empties the rows `from..from + len` of each stretch of a list of n rows from [`list`].
+    fn empty_rows(
+        row_start: &mut [u32; 2001],
+        nbrs: &mut [u32; 20000],
+        n: usize,
+        stretches: &[(usize, usize)],
+    ) {
+        for &(from, len) in stretches {
             for i in from..from + len {
                 let cut = row_start[i + 1] - row_start[i];
                 nbrs.copy_within(
@@ -1484,6 +1628,18 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn the_flat_walk_shows_every_row_s_entries_in_order_across_long_empty_stretches() {
+        use crate::neighbours::fill_advance;
+        use crate::state::ColumnsMut;
+        let n = 2000;
+        let (mut row_start, mut nbrs) = list(n, 5, 30);
+        // Empty stretches of 254, 255, 256 and 600 rows (the row step saturates at 255), and
+        // the last rows empty.
+        let stretches = [(100, 254), (400, 255), (700, 256), (1000, 600), (1900, 100)];
+        empty_rows(&mut row_start, &mut nbrs, n, &stretches);
         let (row_start, nbrs) = (&row_start[..=n], &nbrs[..row_start[n] as usize]);
         let mut advance = [0u8; 20000];
         let advance = &mut advance[..nbrs.len()];
@@ -1537,6 +1693,88 @@ mod tests {
             "{}",
             nbrs.len()
         );
+    }
+
+    /// The disks' loop in lanes against the one-entry loop of `Disk::listed`: the same force
+    /// bits for every particle, over lists with long empty stretches (saturated row steps) and
+    /// every length of the last group; and the same first pair too close (min_fraction 0.3),
+    /// where the lanes then stop as the scalar loop does.
+    fn central_forces_in_lanes_of<L: Lanes>() {
+        use crate::contact::Disk;
+        use crate::neighbours::fill_advance;
+        use crate::state::ColumnsMut;
+        let n = 2000;
+        let mut uniform = crate::testing::uniform(0x2545_f491_4f6c_dd1d);
+        let (mut row_start, mut nbrs) = list(n, 11, 25);
+        empty_rows(&mut row_start, &mut nbrs, n, &[(300, 255), (800, 600)]);
+        let mut arena = [0.0; 6 * 2000];
+        let cols = ColumnsMut::split(&mut arena, n).unwrap();
+        // A small sheared box: about one listed pair in eight touches, some across its sides.
+        let bx = LeesEdwards::new(6.0, 0.3);
+        for i in 0..n {
+            cols.x[i] = 6.0 * uniform() - 3.0;
+            cols.y[i] = 6.0 * uniform() - 3.0;
+            cols.diameter[i] = if i % 3 == 0 { 1.4 } else { 1.0 };
+        }
+        let mut advance = [0u8; 20000];
+        let (mut touching, mut saturated, mut tails) = (0, 0, 0u32);
+        // The whole list, and the first rows ending in each other count of entries modulo 4.
+        for row_end in (1..=n).rev() {
+            let last = row_start[row_end] as usize;
+            if row_end < n && tails & 1 << (last % 4) != 0 {
+                continue;
+            }
+            tails |= 1 << (last % 4);
+            let (rows, nbrs) = (&row_start[..=row_end], &nbrs[..last]);
+            let advance = &mut advance[..nbrs.len()];
+            fill_advance(rows, advance);
+            saturated += advance.iter().filter(|&&s| s == u8::MAX).count();
+            for min_fraction in [0.0, 0.3] {
+                let pl: PairLoop<Disk> = PairLoop {
+                    kernel: Disk,
+                    bx,
+                    cols: cols.view(),
+                    row_start: rows,
+                    nbrs,
+                    advance,
+                    min_fraction,
+                };
+                let ([mut fx, mut fy], [mut gx, mut gy]) = ([[0.0; 2000]; 2], [[0.0; 2000]; 2]);
+                let scalar = pl.add_forces(
+                    0..row_end,
+                    |_| true,
+                    |i, j, c| {
+                        fx[i] += c.force.x;
+                        fy[i] += c.force.y;
+                        fx[j] -= c.force.x;
+                        fy[j] -= c.force.y;
+                        touching += (c.force.x != 0.0) as usize;
+                    },
+                );
+                let lanes = pl.central_forces_in_lanes::<L>(0..row_end, &mut gx, &mut gy);
+                let bits = |r: Result<(), TooClose>| r.map_err(|(i, j, o)| (i, j, o.to_bits()));
+                assert_eq!(bits(lanes), bits(scalar), "last entry {last}");
+                assert_eq!(scalar.is_err(), min_fraction > 0.0, "last entry {last}");
+                if scalar.is_ok() {
+                    for i in 0..n {
+                        assert_eq!(
+                            [gx[i], gy[i]].map(f64::to_bits),
+                            [fx[i], fy[i]].map(f64::to_bits),
+                            "particle {i}, last entry {last}"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(
+            touching > 1000 && saturated > 0 && tails == 0b1111,
+            "{touching} {saturated} {tails:b}"
+        );
+    }
+
+    #[test]
+    fn the_disks_lanes_add_the_scalar_loop_s_forces() {
+        crate::lanes::in_each_lane_type!(central_forces_in_lanes_of);
     }
 
     /// The lane loop's sift compares with (di + dj) times the kernel's reach per diameter sum

@@ -1236,12 +1236,16 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let vel = velocities!(self);
             let mut out = Fastest::default();
             for rows in parallel::blocks(0..n) {
-                pl.add_forces(
-                    rows.clone(),
-                    |_| true,
-                    |i, j, c| add_pair::<K>(fx, fy, tau, i, j, c),
-                )
-                .map_err(too_close)?;
+                let central = pl.add_central_forces(rows.clone(), fx, fy);
+                central
+                    .unwrap_or_else(|| {
+                        pl.add_forces(
+                            rows.clone(),
+                            |_| true,
+                            |i, j, c| add_pair::<K>(fx, fy, tau, i, j, c),
+                        )
+                    })
+                    .map_err(too_close)?;
                 let r = rows.clone();
                 out = out.then(vel.apply_block::<K, AVX2>(
                     r.start,
