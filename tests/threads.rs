@@ -63,18 +63,21 @@ fn threads_give_the_serial_bits_in_a_deforming_box() {
 
 #[test]
 fn threaded_errors_are_the_serial_ones() {
-    // An overlap limit the random start violates: the same step and pair are named.
-    let mut s = scene(1.0, "euler");
-    s.run.max_overlap = Some(0.05);
-    let message = |threads: usize| {
-        let mut bufs = Buffers::for_scene(&s).unwrap();
-        bufs.set_threads(Threads::new(threads).unwrap());
-        let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
-        format!("{:?}", r.map(|inner| inner.map(|_| ())))
-    };
-    let serial = message(1);
-    assert!(serial.contains("Overlap"), "{serial}");
-    assert_eq!(message(2), serial);
-    assert_eq!(message(4), serial);
+    // An overlap limit the random start violates: the same step and pair are named, for the
+    // rods and for the disks (whose workers' loop runs in lanes in the AVX2 copy).
+    for alpha in [1.0, 0.0] {
+        let mut s = scene(alpha, "euler");
+        s.run.max_overlap = Some(0.05);
+        let message = |threads: usize| {
+            let mut bufs = Buffers::for_scene(&s).unwrap();
+            bufs.set_threads(Threads::new(threads).unwrap());
+            let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
+            format!("{:?}", r.map(|inner| inner.map(|_| ())))
+        };
+        let serial = message(1);
+        assert!(serial.contains("Overlap"), "alpha {alpha}: {serial}");
+        assert_eq!(message(2), serial, "alpha {alpha}");
+        assert_eq!(message(4), serial, "alpha {alpha}");
+    }
     assert!(Threads::new(0).is_err() && Threads::new(17).is_err());
 }

@@ -98,34 +98,68 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     /// [`PairKernel::listed`]. `None` where there is no such loop (another kernel, the baseline
     /// copy): then [`PairLoop::add_forces`] is the loop.
     #[inline(always)]
-    #[allow(unsafe_code)]
     pub fn add_central_forces(
         &self,
         rows: Range<usize>,
         fx: &mut [f64],
         fy: &mut [f64],
     ) -> Option<Result<(), TooClose>> {
+        self.central::<true, true, _>(rows, 0, |_| true, fx, fy)
+    }
+
+    /// [`PairLoop::add_central_forces`] for one worker of the parallel loop, whose force
+    /// columns `fx`, `fy` hold the particles from `first` on: with `ROWS` `+F` to each row's
+    /// particle i, and `-F` to j where `want(j)`. Only the pairs whose forces it adds are
+    /// checked against the overlap limit, as in [`PairLoop::add_forces`] with `want`.
+    #[inline(always)]
+    pub fn add_central_forces_to<const ROWS: bool, W: Fn(usize) -> bool>(
+        &self,
+        rows: Range<usize>,
+        first: usize,
+        want: W,
+        fx: &mut [f64],
+        fy: &mut [f64],
+    ) -> Option<Result<(), TooClose>> {
+        self.central::<false, ROWS, W>(rows, first, want, fx, fy)
+    }
+
+    /// Both of the above: `SERIAL` is the whole columns (`first` 0, every j wanted, the
+    /// columns as long as the state's, which spares the loop its index checks).
+    #[inline(always)]
+    #[allow(unsafe_code)]
+    fn central<const SERIAL: bool, const ROWS: bool, W: Fn(usize) -> bool>(
+        &self,
+        rows: Range<usize>,
+        first: usize,
+        want: W,
+        fx: &mut [f64],
+        fy: &mut [f64],
+    ) -> Option<Result<(), TooClose>> {
         #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
         if AVX2 && K::CENTRAL {
             // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
-            return Some(unsafe { self.central_forces_avx2(rows, fx, fy) });
+            return Some(unsafe {
+                self.central_forces_avx2::<SERIAL, ROWS, W>(rows, first, want, fx, fy)
+            });
         }
-        let _ = (rows, fx, fy);
+        let _ = (rows, first, want, fx, fy);
         None
     }
 
-    /// [`PairLoop::add_central_forces`] in four lanes, compiled for AVX2.
+    /// [`PairLoop::central`] in four lanes, compiled for AVX2.
     #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
     #[target_feature(enable = "avx2")]
     #[inline(never)]
     #[allow(unsafe_code)]
-    unsafe fn central_forces_avx2(
+    unsafe fn central_forces_avx2<const SERIAL: bool, const ROWS: bool, W: Fn(usize) -> bool>(
         &self,
         rows: Range<usize>,
+        first: usize,
+        want: W,
         fx: &mut [f64],
         fy: &mut [f64],
     ) -> Result<(), TooClose> {
-        self.central_forces_in_lanes::<F4>(rows, fx, fy)
+        self.central_forces_in_lanes::<F4, SERIAL, ROWS, W>(rows, first, want, fx, fy)
     }
 
     /// [`PairLoop::add_central_forces`] in lanes of type `L`: each group of `L::N` consecutive
@@ -137,9 +171,16 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         not(all(target_arch = "x86_64", not(feature = "soft-float"))),
         allow(dead_code)
     )]
-    fn central_forces_in_lanes<L: Lanes>(
+    fn central_forces_in_lanes<
+        L: Lanes,
+        const SERIAL: bool,
+        const ROWS: bool,
+        W: Fn(usize) -> bool,
+    >(
         &self,
         rows: Range<usize>,
+        first: usize,
+        want: W,
         fx: &mut [f64],
         fy: &mut [f64],
     ) -> Result<(), TooClose> {
@@ -147,7 +188,22 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         let c = &self.cols;
         let n = c.x.len();
         let (x, y, dia) = (&c.x[..n], &c.y[..n], &c.diameter[..n]);
-        let (fx, fy) = (&mut fx[..n], &mut fy[..n]);
+        // Serial: the columns cut to n, whose checks the entries' own then cover.
+        let (len, first) = if SERIAL { (n, 0) } else { (fx.len(), first) };
+        let (fx, fy) = (&mut fx[..len], &mut fy[..len]);
+        let wanted = |j: usize| SERIAL || want(j);
+        let mut add = |i: usize, j: usize, px: f64, py: f64| {
+            if ROWS {
+                fx[i - first] += px;
+                fy[i - first] += py;
+            }
+            if wanted(j) {
+                fx[j - first] -= px;
+                fy[j - first] -= py;
+            }
+        };
+        // Only the pairs whose forces are added stop the loop.
+        let checked = |j: usize| ROWS || wanted(j);
         // The start of [`PairLoop::one_stage`]'s walk, written out: a function for both cost 6%
         // more instructions in its loop and 5% in this one (cachegrind, disks).
         let (p0, p1) = (
@@ -183,13 +239,10 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                 let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
                 let dr = DVec2::new(dx, dy);
                 let c = self.kernel.listed(dr, DVec2::X, DVec2::X, dia[i], dia[j]);
-                if c.r < self.min_fraction * c.d {
+                if c.r < self.min_fraction * c.d && checked(j) {
                     return Err((i, j, c.overlap()));
                 }
-                fx[i] += c.force.x;
-                fy[i] += c.force.y;
-                fx[j] -= c.force.x;
-                fy[j] -= c.force.y;
+                add(i, j, c.force.x, c.force.y);
                 let step = advance[e];
                 i += step as usize;
                 if step == u8::MAX {
@@ -215,18 +268,14 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                 // The first of them, as the scalar loop would have stopped there.
                 for m in 0..L::N {
                     let (r, d) = (r.lane(m), d.lane(m));
-                    if r < self.min_fraction * d {
+                    if r < self.min_fraction * d && checked(to[m]) {
                         return Err((at[m], to[m], 1.0 - r / d));
                     }
                 }
             }
             let (gx, gy) = (dx * k, dy * k);
             for m in 0..L::N {
-                let (a, b, px, py) = (at[m], to[m], gx.lane(m), gy.lane(m));
-                fx[a] += px;
-                fy[a] += py;
-                fx[b] -= px;
-                fy[b] -= py;
+                add(at[m], to[m], gx.lane(m), gy.lane(m));
             }
             i = next;
             e += L::N;
@@ -1295,34 +1344,42 @@ fn work<K: PairKernel, const AVX2: bool>(
     let mut earlier = Ok(());
     for rows in t.incoming {
         earlier = earlier.and_then(|()| {
-            pl.add_forces(rows.clone(), own, |_, j, c| {
-                fx[j - a] -= c.force.x;
-                fy[j - a] -= c.force.y;
-                if K::TORQUES {
-                    tau[j - a] += c.torque_j;
-                }
-            })
-        });
-    }
-    let own_rows = |rows: Range<usize>, fx: &mut [f64], fy: &mut [f64], tau: &mut [f64]| {
-        pl.add_forces(
-            rows,
-            |_| true,
-            |i, j, c| {
-                fx[i - a] += c.force.x;
-                fy[i - a] += c.force.y;
-                if K::TORQUES {
-                    tau[i - a] += c.torque_i;
-                }
-                if j < b {
+            // The disks' loop in lanes where there is one (the same sums, see the serial loop).
+            let central = pl.add_central_forces_to::<false, _>(rows.clone(), a, own, fx, fy);
+            central.unwrap_or_else(|| {
+                pl.add_forces(rows.clone(), own, |_, j, c| {
                     fx[j - a] -= c.force.x;
                     fy[j - a] -= c.force.y;
                     if K::TORQUES {
                         tau[j - a] += c.torque_j;
                     }
-                }
-            },
-        )
+                })
+            })
+        });
+    }
+    let own_rows = |rows: Range<usize>, fx: &mut [f64], fy: &mut [f64], tau: &mut [f64]| {
+        let later = |j: usize| j < b;
+        let central = pl.add_central_forces_to::<true, _>(rows.clone(), a, later, fx, fy);
+        central.unwrap_or_else(|| {
+            pl.add_forces(
+                rows,
+                |_| true,
+                |i, j, c| {
+                    fx[i - a] += c.force.x;
+                    fy[i - a] += c.force.y;
+                    if K::TORQUES {
+                        tau[i - a] += c.torque_i;
+                    }
+                    if later(j) {
+                        fx[j - a] -= c.force.x;
+                        fy[j - a] -= c.force.y;
+                        if K::TORQUES {
+                            tau[j - a] += c.torque_j;
+                        }
+                    }
+                },
+            )
+        })
     };
     t.result = earlier.and_then(|()| {
         let Some(v) = vel else {
@@ -1751,7 +1808,13 @@ mod tests {
                         touching += (c.force.x != 0.0) as usize;
                     },
                 );
-                let lanes = pl.central_forces_in_lanes::<L>(0..row_end, &mut gx, &mut gy);
+                let lanes = pl.central_forces_in_lanes::<L, true, true, _>(
+                    0..row_end,
+                    0,
+                    |_| true,
+                    &mut gx,
+                    &mut gy,
+                );
                 let bits = |r: Result<(), TooClose>| r.map_err(|(i, j, o)| (i, j, o.to_bits()));
                 assert_eq!(bits(lanes), bits(scalar), "last entry {last}");
                 assert_eq!(scalar.is_err(), min_fraction > 0.0, "last entry {last}");
@@ -1763,6 +1826,58 @@ mod tests {
                             "particle {i}, last entry {last}"
                         );
                     }
+                }
+                if row_end < n {
+                    continue;
+                }
+                // One worker of the parallel loop, particles a..b (see `work`): the earlier
+                // rows' pairs with j among them, then its own rows, j-side only for j < b.
+                let (a, b) = (700, 1500);
+                let own = |j: usize| j >= a && j < b;
+                let later = |j: usize| j < b;
+                let ([mut fx, mut fy], [mut gx, mut gy]) = ([[0.0; 800]; 2], [[0.0; 800]; 2]);
+                let scalar = pl
+                    .add_forces(0..a, own, |_, j, c| {
+                        fx[j - a] -= c.force.x;
+                        fy[j - a] -= c.force.y;
+                    })
+                    .and_then(|()| {
+                        pl.add_forces(
+                            a..b,
+                            |_| true,
+                            |i, j, c| {
+                                fx[i - a] += c.force.x;
+                                fy[i - a] += c.force.y;
+                                if later(j) {
+                                    fx[j - a] -= c.force.x;
+                                    fy[j - a] -= c.force.y;
+                                }
+                            },
+                        )
+                    });
+                let lanes = pl
+                    .central_forces_in_lanes::<L, false, false, _>(0..a, a, own, &mut gx, &mut gy)
+                    .and_then(|()| {
+                        pl.central_forces_in_lanes::<L, false, true, _>(
+                            a..b,
+                            a,
+                            later,
+                            &mut gx,
+                            &mut gy,
+                        )
+                    });
+                assert_eq!(bits(lanes), bits(scalar), "one worker's rows");
+                assert_eq!(scalar.is_err(), min_fraction > 0.0, "one worker's rows");
+                if scalar.is_ok() {
+                    for k in 0..b - a {
+                        assert_eq!(
+                            [gx[k], gy[k]].map(f64::to_bits),
+                            [fx[k], fy[k]].map(f64::to_bits),
+                            "particle {}, one worker's rows",
+                            a + k
+                        );
+                    }
+                    assert!(fx.iter().any(|&f| f != 0.0));
                 }
             }
         }
