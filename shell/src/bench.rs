@@ -212,7 +212,36 @@ fn middle(sorted: &[f64]) -> f64 {
 
 /// The median over the rounds of `a`'s time over `b`'s in the same round.
 fn ratio(a: &BenchRow, b: &BenchRow) -> f64 {
-    median(a.rounds.iter().zip(&b.rounds).map(|(x, y)| x / y).collect())
+    median(round_ratios(a, b))
+}
+
+/// `a`'s time over `b`'s in each round.
+fn round_ratios(a: &BenchRow, b: &BenchRow) -> Vec<f64> {
+    a.rounds.iter().zip(&b.rounds).map(|(x, y)| x / y).collect()
+}
+
+/// Rounds from which a ratio's quartiles are shown: with fewer, the quartiles would be the
+/// extremes of three values or fewer, which the range column already tells.
+const QUARTILE_ROUNDS: usize = 4;
+
+/// The lower and upper quartiles of `v` (not empty) by rank: the values a quarter of the way
+/// in from either end of the sorted values, so that half the values lie between them.
+fn quartiles(v: Vec<f64>) -> (f64, f64) {
+    let s = sorted(v);
+    let k = s.len() / 4;
+    (s[k], s[s.len() - 1 - k])
+}
+
+/// A ratio of rounds as the table shows it: the median, and from [`QUARTILE_ROUNDS`] rounds
+/// on the quartiles in brackets (half the rounds gave a ratio between them: how far the
+/// machine's speed swings moved the ratio).
+fn ratio_cell(ratios: Vec<f64>, unit: &str) -> String {
+    let m = median(ratios.clone());
+    if ratios.len() < QUARTILE_ROUNDS {
+        return format!("{m:.2}{unit}");
+    }
+    let (lo, hi) = quartiles(ratios);
+    format!("{m:.2}{unit} ({lo:.2} - {hi:.2})")
 }
 
 /// What [`nest`] runs over all the engines at once.
@@ -241,16 +270,21 @@ fn nest(
 /// the medians of the ratios within each round.
 pub fn table(rows: &[BenchRow], repeats: usize) -> String {
     let mut s = format!(
-        "| workload | N | threads | ns per particle-step (median of {repeats} rounds) | range | particle-steps/s | vs first row (median of the rounds' ratios) | thread speed-up (same) | bytes per particle | list builds per 1000 steps | rods' pair loop (timed steps in lanes) |\n|---|---|---|---|---|---|---|---|---|---|---|\n"
+        "| workload | N | threads | ns per particle-step (median of {repeats} rounds) | range | particle-steps/s | vs first row (median of the rounds' ratios{q}) | thread speed-up (same) | bytes per particle | list builds per 1000 steps | rods' pair loop (timed steps in lanes) |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        q = if repeats >= QUARTILE_ROUNDS {
+            "; their quartiles"
+        } else {
+            ""
+        }
     );
     let base = rows.first();
     for r in rows {
-        let relative = base.map_or("".into(), |b| format!("{:.2}x", ratio(r, b)));
+        let relative = base.map_or("".into(), |b| ratio_cell(round_ratios(r, b), "x"));
         let speedup = rows
             .iter()
             .find(|o| o.name == r.name && o.n == r.n && o.threads == 1)
             .filter(|_| r.threads > 1)
-            .map_or("".into(), |o| format!("{:.2}", ratio(o, r)));
+            .map_or("".into(), |o| ratio_cell(round_ratios(o, r), ""));
         let _ = writeln!(
             s,
             "| {} | {} | {} | {:.1} | {:.1} - {:.1} | {:.3e} | {} | {} | {:.0} | {:.2} | {} |",
@@ -313,9 +347,25 @@ pub fn over_n(rows: &[BenchRow]) -> String {
             .iter()
             .map(|(n, q)| format!("N = {n} {q:.2}"))
             .collect();
+        // The same spread within each round alone: how far the rounds' own figures scatter.
+        let rounds = base.rounds.len();
+        let per_round: Vec<f64> = (0..rounds)
+            .map(|k| {
+                let q = members.iter().map(|r| r.rounds[k] / base.rounds[k]);
+                let (lo, hi) = q.fold((1.0f64, 1.0f64), |(lo, hi), q| (lo.min(q), hi.max(q)));
+                hi / lo
+            })
+            .collect();
+        let each = if rounds >= QUARTILE_ROUNDS {
+            let m = median(per_round.clone());
+            let (q1, q3) = quartiles(per_round);
+            format!(" (in each round alone: median {m:.2}x, quartiles {q1:.2}x - {q3:.2}x)")
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             s,
-            "- {family}: {}; largest / smallest {:.2}x",
+            "- {family}: {}; largest / smallest {:.2}x{each}",
             cells.join(", "),
             hi / lo
         );
@@ -398,6 +448,57 @@ mod tests {
             "- rods: N = 256 1.00, N = 4096 1.20, N = 65536 0.80; largest / smallest 1.50x"
         );
         assert_eq!(over_n(&rows[..2]), "");
+    }
+
+    /// From four rounds on, a ratio shows the quartiles of its rounds, by rank: of eight
+    /// rounds the third lowest and the third highest ratio (two lie beyond each). One slow
+    /// round of the base row (ratio 0.5) moves neither the median nor the quartiles.
+    #[test]
+    fn ratios_of_four_rounds_or_more_show_their_quartiles() {
+        assert_eq!(quartiles(vec![3.0, 1.0, 2.0]), (1.0, 3.0));
+        assert_eq!(quartiles(vec![5.0, 1.0, 4.0, 2.0, 3.0]), (2.0, 4.0));
+        let base = row(
+            "disks",
+            1,
+            &[10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 40.0],
+        );
+        let rods = row("rods", 1, &[18.0, 19.0, 20.0, 20.0, 20.0, 21.0, 22.0, 20.0]);
+        let two = row("rods", 2, &[9.0, 9.5, 10.0, 10.0, 10.0, 10.5, 11.0, 10.0]);
+        let table = table(&[base, rods.clone(), two], 8);
+        let cells: Vec<Vec<&str>> = table
+            .lines()
+            .skip(2)
+            .map(|l| l.split('|').map(str::trim).collect())
+            .collect();
+        assert!(table.starts_with("| workload |") && table.contains("; their quartiles)"));
+        assert_eq!(cells[0][7], "1.00x (1.00 - 1.00)");
+        assert_eq!(cells[1][7], "2.00x (1.90 - 2.00)");
+        assert_eq!(cells[2][8], "2.00 (2.00 - 2.00)");
+        // Three rounds: the median alone, as before.
+        let three = |r: &BenchRow| BenchRow {
+            rounds: r.rounds[..3].to_vec(),
+            ..r.clone()
+        };
+        let short = super::table(&[three(&rods), three(&rods)], 3);
+        assert!(!short.contains("quartiles"), "{short}");
+    }
+
+    /// With four rounds or more the cost over N also gives the spread of each round alone
+    /// (largest over smallest of that round's ratios), its median and quartiles: here the
+    /// rounds' spreads are 1.5, 1.5, 1.5, 1.5 and 3 (a slow stretch on N = 65536 only).
+    #[test]
+    fn the_cost_over_n_gives_each_round_s_own_spread() {
+        let rows = [
+            sized("rods", 256, 1, &[10.0, 10.0, 10.0, 10.0, 10.0]),
+            sized("rods", 4096, 1, &[12.0, 12.0, 12.0, 12.0, 12.0]),
+            sized("rods", 65536, 1, &[15.0, 15.0, 15.0, 15.0, 30.0]),
+        ];
+        let text = over_n(&rows);
+        assert_eq!(
+            text.lines().nth(1).unwrap(),
+            "- rods: N = 256 1.00, N = 4096 1.20, N = 65536 1.50; largest / smallest 1.50x \
+             (in each round alone: median 1.50x, quartiles 1.50x - 1.50x)"
+        );
     }
 
     /// Every workload is timed once per round, each after its own warm-up.
