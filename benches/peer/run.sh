@@ -8,6 +8,12 @@
 #
 # Installs LAMMPS into target/peer-venv from PyPI ('lammps[mpi]', see ../shared/spec/PEERS.md)
 # on first use and builds shearsim in release mode.
+#
+# Both runs write the same output: LAMMPS prints energy and pressure every STEPS/10 steps (its
+# thermo) and no restart file; shearsim samples its observables every STEPS/10 steps
+# (output.every) and writes one checkpoint, at the end (checkpoint.every), and no trace. With
+# shearsim's defaults (2000 samples a run, a checkpoint every 5% of it) its run of the default
+# workload took 2% longer (median of 5 alternated pairs; README, Performance, 2026-12-21 noon).
 set -euo pipefail
 N=${1:-1024}
 STEPS=${2:-100000}
@@ -39,6 +45,10 @@ dt = 0.02
 integrator = "euler"
 seed = 1
 steps = $STEPS
+[output]
+every = $(( STEPS / 10 > 0 ? STEPS / 10 : 1 ))
+[checkpoint]
+every = $STEPS
 TOML
 lammps_rate() {
   (cd "$WORK" && "$LMP" -in "$HERE/in.disks.lmp" -log none -screen "$WORK/lmp.out" \

@@ -125,6 +125,9 @@ fn estimates(s: &Summary) -> BTreeMap<String, (f64, f64)> {
 /// Files a run writes into its output directory.
 pub const CHECKPOINT_FILE: &str = "checkpoint.ckpt";
 
+/// Fewer blocks of samples than this make the summary warn that its error bars are unreliable.
+const MIN_BLOCKS: usize = 16;
+
 /// Checks the output directory before anything runs, so that a run never dies at its end for a
 /// reason known at its start and never replaces existing results unasked.
 fn prepare_output(out: &Path, names: &[&str], force: bool) -> Result<(), RunError> {
@@ -500,6 +503,37 @@ fn pm(e: Estimate) -> String {
 }
 
 /// The summary table printed at the end of a run.
+/// The summary's warning when its error bars are unreliable: fewer than [`MIN_BLOCKS`] blocks
+/// of samples, or block means whose lag-1 autocorrelation exceeds 2 / sqrt(blocks) (the blocks
+/// are then shorter than the correlation time). It names the reasons that hold, with the
+/// numbers, and `None` when neither does.
+fn error_bar_warning(blocks: usize, block_len: u64, correlation: f64) -> Option<String> {
+    let threshold = 2.0 / (blocks as f64).sqrt();
+    let few = blocks < MIN_BLOCKS;
+    let correlated = correlation > threshold;
+    if !few && !correlated {
+        return None;
+    }
+    let mut why = Vec::new();
+    if few {
+        why.push(format!("{blocks} blocks < {MIN_BLOCKS}"));
+    }
+    if correlated {
+        why.push(format!(
+            "lag-1 autocorrelation of block means {correlation:.2} > {threshold:.2}"
+        ));
+    }
+    let what = match (few, correlated) {
+        (true, true) => "too short and too few",
+        (true, false) => "too few",
+        _ => "too short",
+    };
+    Some(format!(
+        "warning: blocks of {block_len} samples are {what} for reliable error bars ({}): run longer",
+        why.join(", ")
+    ))
+}
+
 pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     let mut out = String::new();
     let s = r.summary.expect("a finished run has a summary");
@@ -541,14 +575,8 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     for (name, value) in rows {
         let _ = writeln!(out, "  {name:<24}{value}");
     }
-    let threshold = 2.0 / (s.blocks as f64).sqrt();
-    if s.blocks < 16 || s.block_correlation > threshold {
-        let _ = writeln!(
-            out,
-            "  warning: blocks of {} samples are too short or too few for reliable error bars \
-             ({} blocks, lag-1 autocorrelation of block means {:.2} > {:.2}): run longer",
-            s.block_len, s.blocks, s.block_correlation, threshold
-        );
+    if let Some(w) = error_bar_warning(s.blocks, s.block_len, s.block_correlation) {
+        let _ = writeln!(out, "  {w}");
     }
     let _ = writeln!(out, "performance: {} steps in {:.3} s: {:.1} steps/s, {:.2} ns per particle-step, {:.3e} particle-steps/s ({} thread{}, {})",
         r.steps, r.wall_seconds, r.steps_per_second, r.ns_per_particle_step, r.particle_steps_per_second,
@@ -581,4 +609,34 @@ pub fn format_report(scene: &Scene, r: &RunReport) -> String {
         let _ = writeln!(out, "trace: {}", t.display());
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The warning names only the reasons that hold: 10 blocks with block means correlated
+    /// 0.56 (below 2 / sqrt(10) = 0.63) are too few, not correlated; 62 blocks correlated 0.94
+    /// (above 2 / sqrt(62) = 0.25) are too short; 64 blocks correlated 0.1 get no warning.
+    #[test]
+    fn the_error_bar_warning_gives_the_reasons_that_hold() {
+        assert_eq!(
+            error_bar_warning(10, 1, 0.56).unwrap(),
+            "warning: blocks of 1 samples are too few for reliable error bars (10 blocks < 16): run longer"
+        );
+        assert_eq!(
+            error_bar_warning(62, 32, 0.94).unwrap(),
+            "warning: blocks of 32 samples are too short for reliable error bars (lag-1 autocorrelation of block means 0.94 > 0.25): run longer"
+        );
+        assert_eq!(
+            error_bar_warning(8, 4, 0.9).unwrap(),
+            "warning: blocks of 4 samples are too short and too few for reliable error bars (8 blocks < 16, lag-1 autocorrelation of block means 0.90 > 0.71): run longer"
+        );
+        assert_eq!(error_bar_warning(64, 32, 0.1), None);
+        assert_eq!(
+            error_bar_warning(16, 32, 0.5),
+            None,
+            "0.5 = 2 / sqrt(16) is not above"
+        );
+    }
 }
