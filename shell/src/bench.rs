@@ -244,6 +244,12 @@ fn ratio_cell(ratios: Vec<f64>, unit: &str) -> String {
     format!("{m:.2}{unit} ({lo:.2} - {hi:.2})")
 }
 
+/// The largest of the cost ratios `qs` over the smallest, the smallest size's 1 counted.
+fn spread(qs: impl Iterator<Item = f64>) -> f64 {
+    let (lo, hi) = qs.fold((1.0f64, 1.0f64), |(lo, hi), q| (lo.min(q), hi.max(q)));
+    hi / lo
+}
+
 /// What [`nest`] runs over all the engines at once.
 type OverAll<'f> = dyn FnMut(&mut [&mut dyn Engine]) -> Result<(), String> + 'f;
 
@@ -335,9 +341,6 @@ pub fn over_n(rows: &[BenchRow]) -> String {
         members.sort_by_key(|r| r.n);
         let base = members[0];
         let ratios: Vec<(usize, f64)> = members.iter().map(|r| (r.n, ratio(r, base))).collect();
-        let (lo, hi) = ratios
-            .iter()
-            .fold((1.0f64, 1.0f64), |(lo, hi), &(_, q)| (lo.min(q), hi.max(q)));
         if s.is_empty() {
             s.push_str(
                 "Cost over N on one thread: each size's time over the smallest size's in the same round (median of the rounds), and the largest of these over the smallest:\n",
@@ -350,11 +353,7 @@ pub fn over_n(rows: &[BenchRow]) -> String {
         // The same spread within each round alone: how far the rounds' own figures scatter.
         let rounds = base.rounds.len();
         let per_round: Vec<f64> = (0..rounds)
-            .map(|k| {
-                let q = members.iter().map(|r| r.rounds[k] / base.rounds[k]);
-                let (lo, hi) = q.fold((1.0f64, 1.0f64), |(lo, hi), q| (lo.min(q), hi.max(q)));
-                hi / lo
-            })
+            .map(|k| spread(members.iter().map(|r| r.rounds[k] / base.rounds[k])))
             .collect();
         let each = if rounds >= QUARTILE_ROUNDS {
             let m = median(per_round.clone());
@@ -367,7 +366,7 @@ pub fn over_n(rows: &[BenchRow]) -> String {
             s,
             "- {family}: {}; largest / smallest {:.2}x{each}",
             cells.join(", "),
-            hi / lo
+            spread(ratios.iter().map(|&(_, q)| q))
         );
     }
     s

@@ -502,7 +502,6 @@ fn pm(e: Estimate) -> String {
     }
 }
 
-/// The summary table printed at the end of a run.
 /// The summary's warning when its error bars are unreliable: fewer than [`MIN_BLOCKS`] blocks
 /// of samples, or block means whose lag-1 autocorrelation exceeds 2 / sqrt(blocks) (the blocks
 /// are then shorter than the correlation time). It names the reasons that hold, with the
@@ -534,6 +533,7 @@ fn error_bar_warning(blocks: usize, block_len: u64, correlation: f64) -> Option<
     ))
 }
 
+/// The summary table printed at the end of a run.
 pub fn format_report(scene: &Scene, r: &RunReport) -> String {
     let mut out = String::new();
     let s = r.summary.expect("a finished run has a summary");
