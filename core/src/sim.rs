@@ -1934,6 +1934,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 let [xs, ys, _, _, vx0, vy0, w0, ..] = &self.saved;
                 let predict = HeunPredict {
                     dt,
+                    turns: K::TORQUES,
                     shared: shared_factors::<K>(n, || dt * w0[0]),
                     start: [&**xs, &**ys],
                     v0: [&**vx0, &**vy0, &**w0],
@@ -2037,8 +2038,12 @@ impl LaneUpdate for EulerMove<'_> {
 /// Heun's predictor: q* = q + dt V(q, t) from the saved start (x, y) and velocities `v0`,
 /// left unwrapped so that V(q*) uses the same image. The orientations are still those of the
 /// start (saved, not yet changed): they turn in place; the angles wait for the corrector.
+/// Without torques nothing reads the predicted orientations (disk forces and the host rotation
+/// at beta = 0 do not depend on them) and the corrector turns the saved start's: then they stay.
 struct HeunPredict<'v> {
     dt: f64,
+    /// Whether the orientations turn ([`PairKernel::TORQUES`]).
+    turns: bool,
     shared: Option<(f64, f64)>,
     start: [&'v [f64]; 2],
     v0: [&'v [f64]; 3],
@@ -2056,7 +2061,9 @@ impl LaneUpdate for HeunPredict<'_> {
             c.x[k] = xs[k] + dt * vx0[k];
             y[k] = ys[k] + dt * vy0[k];
         }
-        turn_columns::<L, _>(c.ux, c.uy, |k| dt * w0[a + k], self.shared);
+        if self.turns {
+            turn_columns::<L, _>(c.ux, c.uy, |k| dt * w0[a + k], self.shared);
+        }
     }
 }
 
