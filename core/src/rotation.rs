@@ -8,6 +8,11 @@
 //! cannot make |u| drift over 10^10 steps), so the code turns it by P(i phi)^2 and lets the
 //! renormalisation remove the positive |P|^2: the same direction, three divisions fewer. Only
 //! + - * / sqrt are used, so the result is bit-reproducible.
+//!
+//! When every vector of a stage turns by the same angle (no torques: disks turn with the host),
+//! the factors are scaled to modulus one once ([`shared_turn`]) and each vector is brought back
+//! to |u| = 1 by one Newton step of 1/sqrt about 1 ([`apply_shared_turn`]): no square root or
+//! division per particle, and still no drift of |u| (the step squares the deviation).
 
 use crate::lanes::Lanes;
 
@@ -38,6 +43,36 @@ pub fn apply_rotation(ux: f64, uy: f64, c: f64, s: f64) -> (f64, f64) {
     (rx * inv, ry * inv)
 }
 
+/// The factors of a turn by `phi` that every vector of a stage shares: [`rotation_factors`]
+/// scaled to modulus one, once per stage, for [`apply_shared_turn`].
+#[inline]
+pub fn shared_turn(phi: f64) -> (f64, f64) {
+    let (c, s) = rotation_factors(phi);
+    let inv = 1.0 / crate::lanes::sqrt(c * c + s * s);
+    (c * inv, s * inv)
+}
+
+/// Rotates (ux, uy) by the modulus-one factors of [`shared_turn`] and renormalises it without
+/// a square root or a division: the Newton step of 1/sqrt(q) about q = 1, u (3 - |u|^2)/2,
+/// leaves |u|^2 = 1 - (3/4) e^2 + O(e^3) from |u|^2 = 1 + e. With |e| a few ulp from one
+/// step's rounding, that is rounding again: |u| cannot drift over any number of steps.
+#[inline(always)]
+pub fn apply_shared_turn(ux: f64, uy: f64, c: f64, s: f64) -> (f64, f64) {
+    let rx = c * ux - s * uy;
+    let ry = s * ux + c * uy;
+    let f = 1.5 - 0.5 * (rx * rx + ry * ry);
+    (rx * f, ry * f)
+}
+
+/// [`apply_shared_turn`] of [`Lanes::N`] vectors at once.
+#[inline(always)]
+fn apply_shared_turn_lanes<L: Lanes>(ux: L, uy: L, c: L, s: L) -> (L, L) {
+    let rx = c * ux - s * uy;
+    let ry = s * ux + c * uy;
+    let f = L::splat(1.5) - L::splat(0.5) * (rx * rx + ry * ry);
+    (rx * f, ry * f)
+}
+
 /// [`rotation_factors`] of [`Lanes::N`] angles at once (the same bits in each lane).
 #[inline(always)]
 fn rotation_factors_lanes<L: Lanes>(phi: L) -> (L, L) {
@@ -58,8 +93,8 @@ fn apply_rotation_lanes<L: Lanes>(ux: L, uy: L, c: L, s: L) -> (L, L) {
 
 /// Turns every vector in place: (ux[i], uy[i]) = rotate(ux[i], uy[i], phi(i)), angle[i] += phi(i),
 /// [`Lanes::N`] particles at a time (packed square roots and divisions; the same bits as
-/// [`rotate`]), the last ones alone. `shared` gives the factors when every vector turns by the
-/// same angle (computed once).
+/// [`rotate`]), the last ones alone. `shared` gives the factors of [`shared_turn`] when every
+/// vector turns by the same angle (computed once): then each vector is [`apply_shared_turn`].
 #[inline(always)]
 pub fn rotate_columns<L: Lanes, P: Fn(usize) -> f64>(
     ux: &mut [f64],
@@ -98,11 +133,14 @@ fn turn<L: Lanes, const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
     let mut k = 0;
     while k + L::N <= n {
         let p = L::gather(|m| phi(k + m));
-        let (c, s) = match shared {
-            Some((c, s)) => (L::splat(c), L::splat(s)),
-            None => rotation_factors_lanes(p),
+        let (ux0, uy0) = (L::load(&ux[k..]), L::load(&uy[k..]));
+        let (rx, ry) = match shared {
+            Some((c, s)) => apply_shared_turn_lanes(ux0, uy0, L::splat(c), L::splat(s)),
+            None => {
+                let (c, s) = rotation_factors_lanes(p);
+                apply_rotation_lanes(ux0, uy0, c, s)
+            }
         };
-        let (rx, ry) = apply_rotation_lanes(L::load(&ux[k..]), L::load(&uy[k..]), c, s);
         rx.store(&mut ux[k..]);
         ry.store(&mut uy[k..]);
         if WITH_ANGLE {
@@ -112,8 +150,10 @@ fn turn<L: Lanes, const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
     }
     for k in k..n {
         let p = phi(k);
-        let (c, s) = shared.unwrap_or_else(|| rotation_factors(p));
-        (ux[k], uy[k]) = apply_rotation(ux[k], uy[k], c, s);
+        (ux[k], uy[k]) = match shared {
+            Some((c, s)) => apply_shared_turn(ux[k], uy[k], c, s),
+            None => rotate(ux[k], uy[k], p),
+        };
         if WITH_ANGLE {
             angle[k] += p;
         }
@@ -141,11 +181,12 @@ mod tests {
             );
             assert_eq!(angle[i], 0.5 + phis[i]);
         }
-        let f = rotation_factors(0.03);
+        // One shared turn: each vector's bits are those of turning it alone.
+        let f = shared_turn(0.03);
         let (mut ux, mut uy) = (ux0, uy0);
         rotate_columns::<L, _>(&mut ux, &mut uy, &mut angle, |_| 0.03, Some(f));
         for i in 0..n {
-            let (x, y) = rotate(ux0[i], uy0[i], 0.03);
+            let (x, y) = apply_shared_turn(ux0[i], uy0[i], f.0, f.1);
             assert_eq!(
                 (ux[i].to_bits(), uy[i].to_bits()),
                 (x.to_bits(), y.to_bits())
@@ -172,6 +213,49 @@ mod tests {
     #[test]
     fn columns_turn_like_single_vectors() {
         crate::lanes::in_each_lane_type!(columns_turn_like_single_vectors_in);
+    }
+
+    /// The shared turn keeps |u| = 1 to rounding however many steps it takes, turns by the
+    /// angle of its factors, and its Newton step squares a deviation of |u|^2 from one.
+    #[test]
+    fn a_shared_turn_keeps_unit_length_and_its_angle_over_a_million_steps() {
+        // A step rounds about eight times (the turn, |u|^2, the factor, the products): |u|^2
+        // stays within 8 ulp of one, at the first steps as at the last.
+        let bound = 8.0 * f64::EPSILON;
+        let norm_error = |x: f64, y: f64| (x * x + y * y - 1.0).abs();
+        // Disks at gdot = 1e-3, dt = 0.02 turn by -dt gdot / 2 per step.
+        let phi = -1e-5;
+        let (c, s) = shared_turn(phi);
+        assert!(norm_error(c, s) <= 2.0 * f64::EPSILON);
+        let per_step = libm::atan2(s, c);
+        assert!((per_step - phi).abs() <= 2.0 * f64::EPSILON * phi.abs());
+        let (mut x, mut y) = (0.6, 0.8);
+        let start = libm::atan2(y, x);
+        let steps = 1_000_000;
+        for k in 0..steps {
+            (x, y) = apply_shared_turn(x, y, c, s);
+            assert!(
+                norm_error(x, y) <= bound,
+                "step {k}: |u|^2 - 1 = {}",
+                x * x + y * y - 1.0
+            );
+        }
+        // The angle: steps times the factors' angle, each step's rounding (below 2 ulp of one
+        // in angle) adding up at worst.
+        let two_pi = 2.0 * core::f64::consts::PI;
+        let miss = libm::remainder(libm::atan2(y, x) - start - steps as f64 * per_step, two_pi);
+        assert!(
+            miss.abs() <= steps as f64 * 2.0 * f64::EPSILON,
+            "angle off by {miss}"
+        );
+        // From |u|^2 = 1 + e the Newton step leaves -(3/4) e^2 (to 1%), then rounding.
+        let e = 1e-6;
+        let grow = libm::sqrt(1.0 + e);
+        let (x1, y1) = apply_shared_turn(0.6 * grow, 0.8 * grow, c, s);
+        let left = x1 * x1 + y1 * y1 - 1.0;
+        assert!((left / (-0.75 * e * e) - 1.0).abs() < 0.01, "left {left}");
+        let (x2, y2) = apply_shared_turn(x1, y1, c, s);
+        assert!(norm_error(x2, y2) <= bound);
     }
 
     #[test]

@@ -23,7 +23,7 @@ use crate::observe::{
 use crate::parallel::{
     self, Chunk, Executor, Fastest, LaneUpdate, PairLoop, Split, TwoSizes, Velocities,
 };
-use crate::rotation::{rotate, rotate_columns, rotation_factors, turn_columns};
+use crate::rotation::{rotate, rotate_columns, shared_turn, turn_columns};
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
 
@@ -1965,14 +1965,14 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
 }
 
 /// The rotation factors all n particles share in a stage without torques (disks turn alike,
-/// with the host rotation), from the first particle's angle `phi0()`: computed once instead of
-/// per particle. `None` with torques (each particle its own) or without particles.
+/// with the host rotation), from the first particle's angle `phi0()`: [`shared_turn`], computed
+/// once instead of per particle, which spares each particle its square root and division. `None` with torques (each particle its own) or without particles.
 #[inline(always)]
 fn shared_factors<K: PairKernel>(n: usize, phi0: impl FnOnce() -> f64) -> Option<(f64, f64)> {
     if K::TORQUES || n == 0 {
         None
     } else {
-        Some(rotation_factors(phi0()))
+        Some(shared_turn(phi0()))
     }
 }
 
