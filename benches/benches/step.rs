@@ -214,6 +214,49 @@ fn kernels(c: &mut Criterion) {
     g.finish();
 }
 
+/// The floor under a disk contact: its square root and its division, k = (d - r) / (d^2 r) with
+/// r = sqrt(r2), over 1024 independent pairs in the first-level cache, packed four to an AVX2
+/// register where the processor has it (the step's own width), otherwise as the compiler packs
+/// them for the baseline. No loop design removes these two instructions from an IEEE-exact
+/// step (DESIGN.md rule 1); their time per pair times the listed pairs per particle is what a
+/// particle-step cannot go below.
+fn divider(c: &mut Criterion) {
+    let r2: Vec<f64> = (0..1024).map(|k| 0.81 + 1e-4 * k as f64).collect();
+    let mut k = vec![0.0; r2.len()];
+    let mut g = c.benchmark_group("divider_floor");
+    g.throughput(Throughput::Elements(r2.len() as u64));
+    g.bench_function("sqrt_and_division_per_pair", |b| {
+        b.iter(|| contact_arithmetic(std::hint::black_box(&r2), &mut k))
+    });
+    g.finish();
+}
+
+/// k[p] = (d - r) / (d^2 r), r = sqrt(r2[p]), d = 1.2: in AVX2 where the processor runs it.
+fn contact_arithmetic(r2: &[f64], k: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the processor runs AVX2 (checked above).
+        unsafe { contact_arithmetic_avx2(r2, k) };
+        return;
+    }
+    contact_arithmetic_in(r2, k)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn contact_arithmetic_avx2(r2: &[f64], k: &mut [f64]) {
+    contact_arithmetic_in(r2, k)
+}
+
+#[inline(always)]
+fn contact_arithmetic_in(r2: &[f64], k: &mut [f64]) {
+    let d = 1.2;
+    for (k, &q) in k.iter_mut().zip(r2) {
+        let r = q.sqrt();
+        *k = (d - r) / (d * d * r);
+    }
+}
+
 /// One unobserved step of every scene in fixtures/scenes (each integrator, flow and shape the
 /// fixtures use), after 500 steps from its start: particle-steps per second.
 fn scenes(c: &mut Criterion) {
@@ -242,5 +285,5 @@ fn scenes(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, steps, scenes, kernels, rebuild, observers, threads);
+criterion_group!(benches, steps, scenes, kernels, divider, rebuild, observers, threads);
 criterion_main!(benches);
