@@ -1966,7 +1966,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
 
 /// The rotation factors all n particles share in a stage without torques (disks turn alike,
 /// with the host rotation), from the first particle's angle `phi0()`: [`shared_turn`], computed
-/// once instead of per particle, which spares each particle its square root and division. `None` with torques (each particle its own) or without particles.
+/// once instead of per particle, which spares each particle its square root and division.
+/// `None` with torques (each particle its own) or without particles.
 #[inline(always)]
 fn shared_factors<K: PairKernel>(n: usize, phi0: impl FnOnce() -> f64) -> Option<(f64, f64)> {
     if K::TORQUES || n == 0 {
