@@ -1935,7 +1935,6 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 let predict = HeunPredict {
                     dt,
                     turns: K::TORQUES,
-                    shared: shared_factors::<K>(n, || dt * w0[0]),
                     start: [&**xs, &**ys],
                     v0: [&**vx0, &**vy0, &**w0],
                 };
@@ -2043,9 +2042,9 @@ impl LaneUpdate for EulerMove<'_> {
 /// at beta = 0 do not depend on them) and the corrector turns the saved start's: then they stay.
 struct HeunPredict<'v> {
     dt: f64,
-    /// Whether the orientations turn ([`PairKernel::TORQUES`]).
+    /// Whether the orientations turn ([`PairKernel::TORQUES`]): then each by its own angle, as
+    /// [`shared_factors`] are only for kernels without torques.
     turns: bool,
-    shared: Option<(f64, f64)>,
     start: [&'v [f64]; 2],
     v0: [&'v [f64]; 3],
 }
@@ -2063,7 +2062,7 @@ impl LaneUpdate for HeunPredict<'_> {
             y[k] = ys[k] + dt * vy0[k];
         }
         if self.turns {
-            turn_columns::<L, _>(c.ux, c.uy, |k| dt * w0[a + k], self.shared);
+            turn_columns::<L, _>(c.ux, c.uy, |k| dt * w0[a + k], None);
         }
     }
 }

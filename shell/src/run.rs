@@ -510,9 +510,12 @@ fn error_bar_warning(blocks: usize, block_len: u64, correlation: f64) -> Option<
     let threshold = 2.0 / (blocks as f64).sqrt();
     let few = blocks < MIN_BLOCKS;
     let correlated = correlation > threshold;
-    if !few && !correlated {
-        return None;
-    }
+    let what = match (few, correlated) {
+        (false, false) => return None,
+        (true, true) => "too short and too few",
+        (true, false) => "too few",
+        (false, true) => "too short",
+    };
     let mut why = Vec::new();
     if few {
         why.push(format!("{blocks} blocks < {MIN_BLOCKS}"));
@@ -522,11 +525,6 @@ fn error_bar_warning(blocks: usize, block_len: u64, correlation: f64) -> Option<
             "lag-1 autocorrelation of block means {correlation:.2} > {threshold:.2}"
         ));
     }
-    let what = match (few, correlated) {
-        (true, true) => "too short and too few",
-        (true, false) => "too few",
-        _ => "too short",
-    };
     Some(format!(
         "warning: blocks of {block_len} samples are {what} for reliable error bars ({}): run longer",
         why.join(", ")
