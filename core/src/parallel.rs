@@ -171,6 +171,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         not(all(target_arch = "x86_64", not(feature = "soft-float"))),
         allow(dead_code)
     )]
+    #[allow(unsafe_code)]
     fn central_forces_in_lanes<
         L: Lanes,
         const SERIAL: bool,
@@ -192,7 +193,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         let (len, first) = if SERIAL { (n, 0) } else { (fx.len(), first) };
         let (fx, fy) = (&mut fx[..len], &mut fy[..len]);
         let wanted = |j: usize| SERIAL || want(j);
-        let mut add = |i: usize, j: usize, px: f64, py: f64| {
+        let add = |fx: &mut [f64], fy: &mut [f64], i: usize, j: usize, px: f64, py: f64| {
             if ROWS {
                 fx[i - first] += px;
                 fy[i - first] += py;
@@ -223,14 +224,20 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             let mut next = i;
             let mut saturated = !lanes;
             if lanes {
+                let mut top = 0;
                 for m in 0..L::N {
                     let j = nbrs[e + m] as usize;
-                    assert!(next < n && j < n);
                     (at[m], to[m]) = (next, j);
+                    top = top.max(j);
                     let step = advance[e + m];
                     saturated |= step == u8::MAX;
                     next += step as usize;
                 }
+                // One check for the group in place of two per entry (4% fewer instructions in
+                // the disk step, cachegrind): the rows only grow from lane to lane, by at most
+                // 255 each (so a sum that wrapped would end below its start), and the columns
+                // are n long. The unchecked reads and adds below rely on it.
+                assert!(at[0] <= at[L::N - 1] && at[L::N - 1] < n && top < n);
             }
             if saturated {
                 // One entry alone: the scalar loop's operations.
@@ -242,7 +249,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                 if c.r < self.min_fraction * c.d && checked(j) {
                     return Err((i, j, c.overlap()));
                 }
-                add(i, j, c.force.x, c.force.y);
+                add(fx, fy, i, j, c.force.x, c.force.y);
                 let step = advance[e];
                 i += step as usize;
                 if step == u8::MAX {
@@ -254,7 +261,11 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                 e += 1;
                 continue;
             }
-            let column = |c: &[f64], of: &[usize; MAX_LANES]| L::gather(|m| c[of[m]]);
+            // SAFETY: every index of `at` and `to` is below n, the columns' length (asserted
+            // above for the group).
+            let column = |c: &[f64], of: &[usize; MAX_LANES]| {
+                L::gather(|m| unsafe { *c.get_unchecked(of[m]) })
+            };
             let (dx, dy) = self.bx.separation_lanes(
                 column(x, &at),
                 column(y, &at),
@@ -275,7 +286,19 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             }
             let (gx, gy) = (dx * k, dy * k);
             for m in 0..L::N {
-                add(at[m], to[m], gx.lane(m), gy.lane(m));
+                let (i, j, px, py) = (at[m], to[m], gx.lane(m), gy.lane(m));
+                if SERIAL {
+                    // SAFETY: i and j are below n (asserted for the group), and the serial
+                    // columns are n long (cut above). The same additions as `add`'s.
+                    unsafe {
+                        *fx.get_unchecked_mut(i) += px;
+                        *fy.get_unchecked_mut(i) += py;
+                        *fx.get_unchecked_mut(j) -= px;
+                        *fy.get_unchecked_mut(j) -= py;
+                    }
+                } else {
+                    add(fx, fy, i, j, px, py);
+                }
             }
             i = next;
             e += L::N;
@@ -1890,6 +1913,56 @@ mod tests {
     #[test]
     fn the_disks_lanes_add_the_scalar_loop_s_forces() {
         crate::lanes::in_each_lane_type!(central_forces_in_lanes_of);
+    }
+
+    /// The disks' lane loop reads and adds without index checks, on the strength of one check
+    /// per group: a list entry beyond the particles, or row steps that walk past the last row,
+    /// must stop it with a panic (and not read or write outside the columns).
+    fn a_corrupt_list_stops_the_disks_lanes_of<L: Lanes>() {
+        extern crate std;
+        use crate::contact::Disk;
+        use crate::state::ColumnsMut;
+        use std::panic::{catch_unwind, AssertUnwindSafe};
+        let n = 8;
+        let mut arena = [0.0; 6 * 8];
+        let cols = ColumnsMut::split(&mut arena, n).unwrap();
+        for i in 0..n {
+            cols.x[i] = 0.9 * i as f64 - 3.0;
+            cols.diameter[i] = 1.0;
+        }
+        let bx = LeesEdwards::new(8.0, 0.0);
+        // Row 0 holds four entries, the rest none. Good: j = 1, 2, 3, 4 and steps 0, 0, 0, 0.
+        let row_start = [0, 4, 4, 4, 4, 4, 4, 4, 4];
+        let cases: [([u32; 4], [u8; 4], bool); 3] = [
+            ([1, 2, 3, 4], [0; 4], false),
+            ([1, 2, 3, 8], [0; 4], true),
+            ([1, 2, 3, 4], [0, 200, 0, 0], true),
+        ];
+        for (nbrs, advance, corrupt) in cases {
+            let pl: PairLoop<Disk> = PairLoop {
+                kernel: Disk,
+                bx,
+                cols: cols.view(),
+                row_start: &row_start,
+                nbrs: &nbrs,
+                advance: &advance,
+                min_fraction: 0.0,
+            };
+            let (mut fx, mut fy) = ([0.0; 8], [0.0; 8]);
+            let run = catch_unwind(AssertUnwindSafe(|| {
+                pl.central_forces_in_lanes::<L, true, true, _>(0..n, 0, |_| true, &mut fx, &mut fy)
+            }));
+            assert_eq!(run.is_err(), corrupt, "{nbrs:?} {advance:?}");
+            if !corrupt {
+                // Only the neighbour 0.9 away touches.
+                assert!(fx[0] < 0.0 && fx[1] > 0.0 && fx[2] == 0.0, "{fx:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_corrupt_list_stops_the_disks_lanes() {
+        crate::lanes::in_each_lane_type!(a_corrupt_list_stops_the_disks_lanes_of);
     }
 
     /// The lane loop's sift compares with (di + dj) times the kernel's reach per diameter sum
