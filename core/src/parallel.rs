@@ -193,7 +193,18 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         let (len, first) = if SERIAL { (n, 0) } else { (fx.len(), first) };
         let (fx, fy) = (&mut fx[..len], &mut fy[..len]);
         let wanted = |j: usize| SERIAL || want(j);
+        // Every caller has checked i, j < n: the entry alone its own, a group the group's.
         let add = |fx: &mut [f64], fy: &mut [f64], i: usize, j: usize, px: f64, py: f64| {
+            if SERIAL {
+                // SAFETY: i, j < n (above), and the serial columns are n long (cut above).
+                unsafe {
+                    *fx.get_unchecked_mut(i) += px;
+                    *fy.get_unchecked_mut(i) += py;
+                    *fx.get_unchecked_mut(j) -= px;
+                    *fy.get_unchecked_mut(j) -= py;
+                }
+                return;
+            }
             if ROWS {
                 fx[i - first] += px;
                 fy[i - first] += py;
@@ -233,7 +244,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                     saturated |= step == u8::MAX;
                     next += step as usize;
                 }
-                // One check for the group in place of two per entry (4% fewer instructions in
+                // One check for the group in place of two per entry (3.6% fewer instructions in
                 // the disk step, cachegrind): the rows only grow from lane to lane, by at most
                 // 255 each (so a sum that wrapped would end below its start), and the columns
                 // are n long. The unchecked reads and adds below rely on it.
@@ -286,19 +297,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
             }
             let (gx, gy) = (dx * k, dy * k);
             for m in 0..L::N {
-                let (i, j, px, py) = (at[m], to[m], gx.lane(m), gy.lane(m));
-                if SERIAL {
-                    // SAFETY: i and j are below n (asserted for the group), and the serial
-                    // columns are n long (cut above). The same additions as `add`'s.
-                    unsafe {
-                        *fx.get_unchecked_mut(i) += px;
-                        *fy.get_unchecked_mut(i) += py;
-                        *fx.get_unchecked_mut(j) -= px;
-                        *fy.get_unchecked_mut(j) -= py;
-                    }
-                } else {
-                    add(fx, fy, i, j, px, py);
-                }
+                add(fx, fy, at[m], to[m], gx.lane(m), gy.lane(m));
             }
             i = next;
             e += L::N;
