@@ -2031,7 +2031,9 @@ impl LaneUpdate for EulerMove<'_> {
         for k in k..n {
             (x[k], y[k]) = self.bx.wrap(x[k] + dt * vx[k], y[k] + dt * vy[k]);
         }
-        rotate_columns::<L, _>(c.ux, c.uy, c.angle, |k| dt * w[a + k], self.shared);
+        // Cut to the chunk's length, so the lanes' reads need no check of their own.
+        let w = &w[a..a + c.ux.len()];
+        rotate_columns::<L, _>(c.ux, c.uy, c.angle, |k| dt * w[k], self.shared);
     }
 }
 
@@ -2062,7 +2064,8 @@ impl LaneUpdate for HeunPredict<'_> {
             y[k] = ys[k] + dt * vy0[k];
         }
         if self.turns {
-            turn_columns::<L, _>(c.ux, c.uy, |k| dt * w0[a + k], None);
+            let w0 = &w0[a..a + c.ux.len()];
+            turn_columns::<L, _>(c.ux, c.uy, |k| dt * w0[k], None);
         }
     }
 }
@@ -2113,7 +2116,8 @@ impl LaneUpdate for HeunCorrect<'_> {
         }
         c.ux.copy_from_slice(&uxs[r.clone()]);
         c.uy.copy_from_slice(&uys[r]);
-        let phi = |k: usize| h * (w0[a + k] + w[a + k]);
+        let (w0, w) = (&w0[a..a + c.ux.len()], &w[a..a + c.ux.len()]);
+        let phi = |k: usize| h * (w0[k] + w[k]);
         rotate_columns::<L, _>(c.ux, c.uy, c.angle, phi, self.shared);
     }
 }
