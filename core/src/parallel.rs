@@ -671,27 +671,29 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     /// The pairs `some` ([`Lanes::N`] of them) in lanes: their separations, orientations and
     /// diameters.
     #[inline(always)]
+    #[allow(unsafe_code)]
     fn lanes<L: Lanes>(&self, some: &[Candidate]) -> PairLanes<L> {
         let c = &self.cols;
         let n = c.x.len();
         let (ux, uy, dia) = (&c.ux[..n], &c.uy[..n], &c.diameter[..n]);
         let some = &some[..L::N];
         let at = |k: usize| &some[k];
-        // One check of every lane's indices, for the twelve column reads below.
         for k in 0..L::N {
-            assert!((at(k).i as usize) < n && (at(k).j as usize) < n);
+            debug_assert!((at(k).i as usize) < n && (at(k).j as usize) < n);
         }
-        let i = |k: usize| at(k).i as usize;
-        let j = |k: usize| at(k).j as usize;
+        // SAFETY: a candidate's i and j are below n ([`Candidate`]).
+        let column = |c: &[f64], of: fn(&Candidate) -> u32| {
+            L::gather(|k| unsafe { *c.get_unchecked(of(at(k)) as usize) })
+        };
         PairLanes {
             dx: L::gather(|k| at(k).dx),
             dy: L::gather(|k| at(k).dy),
-            uix: L::gather(|k| ux[i(k)]),
-            uiy: L::gather(|k| uy[i(k)]),
-            ujx: L::gather(|k| ux[j(k)]),
-            ujy: L::gather(|k| uy[j(k)]),
-            di: L::gather(|k| dia[i(k)]),
-            dj: L::gather(|k| dia[j(k)]),
+            uix: column(ux, |p| p.i),
+            uiy: column(uy, |p| p.i),
+            ujx: column(ux, |p| p.j),
+            ujy: column(uy, |p| p.j),
+            di: column(dia, |p| p.i),
+            dj: column(dia, |p| p.j),
         }
     }
 }
@@ -718,6 +720,9 @@ struct Staged {
 }
 
 /// A listed pair in the lane loop's batch: the particles and the minimum-image vector i to j.
+/// Made only from two particles of the loop's columns (their positions read, checked) or as
+/// the default pair (0, 0), so i and j are below their length, which [`PairLoop::lanes`]
+/// relies on.
 #[derive(Clone, Copy, Default)]
 struct Candidate {
     i: u32,
@@ -1914,22 +1919,41 @@ mod tests {
         crate::lanes::in_each_lane_type!(central_forces_in_lanes_of);
     }
 
+    /// Eight particles of diameter 1 side by side along x, 0.9 apart (only neighbours touch),
+    /// oriented along y, in a box of side 8 without strain.
+    fn in_a_row(arena: &mut [f64; 6 * 8]) -> (crate::state::ColumnsMut<'_>, LeesEdwards) {
+        let cols = crate::state::ColumnsMut::split(arena, 8).unwrap();
+        for i in 0..8 {
+            cols.x[i] = 0.9 * i as f64 - 3.0;
+            cols.uy[i] = 1.0;
+            cols.diameter[i] = 1.0;
+        }
+        (cols, LeesEdwards::new(8.0, 0.0))
+    }
+
+    /// Runs a pair loop of [`in_a_row`]'s particles that adds the x forces to the given column:
+    /// it must panic exactly when `corrupt`, and else give particle 0 and 1 their contact's
+    /// push (and 2 none: only the pair 0.9 apart touches).
+    fn stops_if(corrupt: bool, what: &str, run: impl FnOnce(&mut [f64; 8])) {
+        extern crate std;
+        use std::panic::{catch_unwind, AssertUnwindSafe};
+        let mut fx = [0.0; 8];
+        let stopped = catch_unwind(AssertUnwindSafe(|| run(&mut fx))).is_err();
+        assert_eq!(stopped, corrupt, "{what}");
+        if !corrupt {
+            assert!(fx[0] < 0.0 && fx[1] > 0.0 && fx[2] == 0.0, "{what}: {fx:?}");
+        }
+    }
+
     /// The disks' lane loop reads and adds without index checks, on the strength of one check
     /// per group: a list entry beyond the particles, or row steps that walk past the last row,
     /// must stop it with a panic (and not read or write outside the columns).
     fn a_corrupt_list_stops_the_disks_lanes_of<L: Lanes>() {
         extern crate std;
         use crate::contact::Disk;
-        use crate::state::ColumnsMut;
-        use std::panic::{catch_unwind, AssertUnwindSafe};
         let n = 8;
         let mut arena = [0.0; 6 * 8];
-        let cols = ColumnsMut::split(&mut arena, n).unwrap();
-        for i in 0..n {
-            cols.x[i] = 0.9 * i as f64 - 3.0;
-            cols.diameter[i] = 1.0;
-        }
-        let bx = LeesEdwards::new(8.0, 0.0);
+        let (cols, bx) = in_a_row(&mut arena);
         // Row 0 holds four entries, the rest none. Good: j = 1, 2, 3, 4 and steps 0, 0, 0, 0.
         let row_start = [0, 4, 4, 4, 4, 4, 4, 4, 4];
         let cases: [([u32; 4], [u8; 4], bool); 3] = [
@@ -1947,21 +1971,68 @@ mod tests {
                 advance: &advance,
                 min_fraction: 0.0,
             };
-            let (mut fx, mut fy) = ([0.0; 8], [0.0; 8]);
-            let run = catch_unwind(AssertUnwindSafe(|| {
-                pl.central_forces_in_lanes::<L, true, true, _>(0..n, 0, |_| true, &mut fx, &mut fy)
-            }));
-            assert_eq!(run.is_err(), corrupt, "{nbrs:?} {advance:?}");
-            if !corrupt {
-                // Only the neighbour 0.9 away touches.
-                assert!(fx[0] < 0.0 && fx[1] > 0.0 && fx[2] == 0.0, "{fx:?}");
-            }
+            stops_if(corrupt, &std::format!("{nbrs:?} {advance:?}"), |fx| {
+                let mut fy = [0.0; 8];
+                let _ =
+                    pl.central_forces_in_lanes::<L, true, true, _>(0..n, 0, |_| true, fx, &mut fy);
+            });
         }
     }
 
     #[test]
     fn a_corrupt_list_stops_the_disks_lanes() {
         crate::lanes::in_each_lane_type!(a_corrupt_list_stops_the_disks_lanes_of);
+    }
+
+    /// The rods' lane loop reads the orientations and diameters of its batch's pairs without
+    /// index checks, as every pair in the batch was made from checked reads of its positions
+    /// ([`Candidate`]): a list entry beyond the particles must stop the loop with a panic before
+    /// it reaches the batch, with and without the sift, and a good list gives the touching pair's
+    /// force.
+    fn a_corrupt_list_stops_the_rods_lanes_of<L: Lanes>() {
+        extern crate std;
+        use crate::contact::Spherocylinder;
+        use crate::neighbours::fill_advance;
+        let n = 8;
+        let mut arena = [0.0; 6 * 8];
+        let (cols, bx) = in_a_row(&mut arena);
+        // Row 0 holds five entries (a whole group of four and one more), the rest none.
+        let row_start = [0, 5, 5, 5, 5, 5, 5, 5, 5];
+        let mut advance = [0u8; 5];
+        fill_advance(&row_start, &mut advance);
+        for sift in [false, true] {
+            for (nbrs, corrupt) in [([1, 2, 3, 4, 5], false), ([1, 2, 3, 4, 8], true)] {
+                let pl: PairLoop<_> = PairLoop {
+                    kernel: Spherocylinder::new(1.0).in_lanes(sift),
+                    bx,
+                    cols: cols.view(),
+                    row_start: &row_start,
+                    nbrs: &nbrs,
+                    advance: &advance,
+                    min_fraction: 0.0,
+                };
+                stops_if(corrupt, &std::format!("sift {sift}, {nbrs:?}"), |fx| {
+                    let _ = pl.rows_in_lanes::<L, _, _>(
+                        0..n,
+                        |_| true,
+                        // Adds that never panic: only the loop may stop the run.
+                        |i, j, c| {
+                            if let Some(f) = fx.get_mut(i) {
+                                *f += c.force.x;
+                            }
+                            if let Some(f) = fx.get_mut(j) {
+                                *f -= c.force.x;
+                            }
+                        },
+                    );
+                });
+            }
+        }
+    }
+
+    #[test]
+    fn a_corrupt_list_stops_the_rods_lanes() {
+        crate::lanes::in_each_lane_type!(a_corrupt_list_stops_the_rods_lanes_of);
     }
 
     /// The lane loop's sift compares with (di + dj) times the kernel's reach per diameter sum
