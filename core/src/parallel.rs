@@ -678,10 +678,8 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         let (ux, uy, dia) = (&c.ux[..n], &c.uy[..n], &c.diameter[..n]);
         let some = &some[..L::N];
         let at = |k: usize| &some[k];
-        for k in 0..L::N {
-            debug_assert!((at(k).i as usize) < n && (at(k).j as usize) < n);
-        }
-        // SAFETY: a candidate's i and j are below n ([`Candidate`]).
+        // SAFETY: a candidate's i and j are below n ([`Candidate`]; the test
+        // `a_corrupt_list_stops_the_rods_lanes` checks that a bad list stops before this).
         let column = |c: &[f64], of: fn(&Candidate) -> u32| {
             L::gather(|k| unsafe { *c.get_unchecked(of(at(k)) as usize) })
         };
