@@ -91,12 +91,68 @@ fn apply_rotation_lanes<L: Lanes>(ux: L, uy: L, c: L, s: L) -> (L, L) {
     (rx * inv, ry * inv)
 }
 
+/// The angles a stage turns its vectors by, particle by particle.
+pub trait Angles {
+    /// Particle k's angle.
+    fn at(&self, k: usize) -> f64;
+    /// The angles of particles k .. k + [`Lanes::N`] (lane by lane the bits of [`Angles::at`]).
+    #[inline(always)]
+    fn lanes<L: Lanes>(&self, k: usize) -> L {
+        L::gather(|m| self.at(k + m))
+    }
+}
+
+impl<F: Fn(usize) -> f64> Angles for F {
+    #[inline(always)]
+    fn at(&self, k: usize) -> f64 {
+        self(k)
+    }
+}
+
+/// The angles `dt w[k]` of a rate column `w` over a time `dt`, read in lanes as one load of
+/// the column (not a gather of [`Lanes::N`] checked reads: 3 instructions per disk fewer in
+/// the Euler step, cachegrind).
+pub struct RateTimes<'a> {
+    pub dt: f64,
+    pub w: &'a [f64],
+}
+
+impl Angles for RateTimes<'_> {
+    #[inline(always)]
+    fn at(&self, k: usize) -> f64 {
+        self.dt * self.w[k]
+    }
+    #[inline(always)]
+    fn lanes<L: Lanes>(&self, k: usize) -> L {
+        L::splat(self.dt) * L::load(&self.w[k..])
+    }
+}
+
+/// The angles `h (w0[k] + w[k])` of two rate columns over a time `h` (Heun's corrector), read
+/// in lanes as [`RateTimes`] is.
+pub struct MeanRateTimes<'a> {
+    pub h: f64,
+    pub w0: &'a [f64],
+    pub w: &'a [f64],
+}
+
+impl Angles for MeanRateTimes<'_> {
+    #[inline(always)]
+    fn at(&self, k: usize) -> f64 {
+        self.h * (self.w0[k] + self.w[k])
+    }
+    #[inline(always)]
+    fn lanes<L: Lanes>(&self, k: usize) -> L {
+        L::splat(self.h) * (L::load(&self.w0[k..]) + L::load(&self.w[k..]))
+    }
+}
+
 /// Turns every vector in place: (ux[i], uy[i]) = rotate(ux[i], uy[i], phi(i)), angle[i] += phi(i),
 /// [`Lanes::N`] particles at a time (packed square roots and divisions; the same bits as
 /// [`rotate`]), the last ones alone. `shared` gives the factors of [`shared_turn`] when every
 /// vector turns by the same angle (computed once): then each vector is [`apply_shared_turn`].
 #[inline(always)]
-pub fn rotate_columns<L: Lanes, P: Fn(usize) -> f64>(
+pub fn rotate_columns<L: Lanes, P: Angles>(
     ux: &mut [f64],
     uy: &mut [f64],
     angle: &mut [f64],
@@ -109,7 +165,7 @@ pub fn rotate_columns<L: Lanes, P: Fn(usize) -> f64>(
 /// [`rotate_columns`] without the angles: for a stage that turns the orientations only (the
 /// predictor of Heun's method).
 #[inline(always)]
-pub fn turn_columns<L: Lanes, P: Fn(usize) -> f64>(
+pub fn turn_columns<L: Lanes, P: Angles>(
     ux: &mut [f64],
     uy: &mut [f64],
     phi: P,
@@ -120,7 +176,7 @@ pub fn turn_columns<L: Lanes, P: Fn(usize) -> f64>(
 
 /// [`rotate_columns`], the angles only `WITH_ANGLE`.
 #[inline(always)]
-fn turn<L: Lanes, const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
+fn turn<L: Lanes, const WITH_ANGLE: bool, P: Angles>(
     ux: &mut [f64],
     uy: &mut [f64],
     angle: &mut [f64],
@@ -132,7 +188,7 @@ fn turn<L: Lanes, const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
     let angle = if WITH_ANGLE { &mut angle[..n] } else { angle };
     let mut k = 0;
     while k + L::N <= n {
-        let p = L::gather(|m| phi(k + m));
+        let p = phi.lanes::<L>(k);
         let (ux0, uy0) = (L::load(&ux[k..]), L::load(&uy[k..]));
         let (rx, ry) = match shared {
             Some((c, s)) => apply_shared_turn_lanes(ux0, uy0, L::splat(c), L::splat(s)),
@@ -149,7 +205,7 @@ fn turn<L: Lanes, const WITH_ANGLE: bool, P: Fn(usize) -> f64>(
         k += L::N;
     }
     for k in k..n {
-        let p = phi(k);
+        let p = phi.at(k);
         (ux[k], uy[k]) = match shared {
             Some((c, s)) => apply_shared_turn(ux[k], uy[k], c, s),
             None => rotate(ux[k], uy[k], p),
@@ -215,6 +271,46 @@ mod tests {
         crate::lanes::in_each_lane_type!(columns_turn_like_single_vectors_in);
     }
 
+    /// The rate columns' angles read in lanes: lane by lane the bits of the products and sums
+    /// written out, at every start, and turning by them the bits of turning by those.
+    fn rate_angles_in_lanes_are_their_scalar_angles_in<L: Lanes>() {
+        let w0 = [0.3, -1.7e-3, 2.5, 0.0, -0.0, 7.0e-9, -4.0, 1.0 / 3.0];
+        let w = [-0.2, 1.1, 5e-7, -0.0, 3.0, -2.0, 0.125, 0.7];
+        let (dt, h) = (0.02, 0.01);
+        let one = RateTimes { dt, w: &w };
+        let two = MeanRateTimes { h, w0: &w0, w: &w };
+        for k in 0..=w.len() - L::N {
+            let (a, b) = (one.lanes::<L>(k), two.lanes::<L>(k));
+            for m in 0..L::N {
+                let i = k + m;
+                assert_eq!(a.lane(m).to_bits(), (dt * w[i]).to_bits(), "{k} {m}");
+                assert_eq!(
+                    b.lane(m).to_bits(),
+                    (h * (w0[i] + w[i])).to_bits(),
+                    "{k} {m}"
+                );
+                assert_eq!(one.at(i).to_bits(), (dt * w[i]).to_bits());
+                assert_eq!(two.at(i).to_bits(), (h * (w0[i] + w[i])).to_bits());
+            }
+        }
+        // Seven vectors, so that the last ones take the scalar path.
+        let (ux0, uy0) = ([0.6; 7], [0.8; 7]);
+        let (mut ux, mut uy, mut angle) = (ux0, uy0, [0.0; 7]);
+        let w = &w[..7];
+        rotate_columns::<L, _>(&mut ux, &mut uy, &mut angle, RateTimes { dt, w }, None);
+        for i in 0..7 {
+            let (x, y) = rotate(ux0[i], uy0[i], dt * w[i]);
+            assert_eq!(
+                [ux[i], uy[i], angle[i]].map(f64::to_bits),
+                [x, y, 0.0 + dt * w[i]].map(f64::to_bits)
+            );
+        }
+    }
+
+    #[test]
+    fn rate_angles_in_lanes_are_their_scalar_angles() {
+        crate::lanes::in_each_lane_type!(rate_angles_in_lanes_are_their_scalar_angles_in);
+    }
     /// The shared turn keeps |u| = 1 to rounding however many steps it takes, turns by the
     /// angle of its factors, and its Newton step squares a deviation of |u|^2 from one.
     #[test]

@@ -23,7 +23,9 @@ use crate::observe::{
 use crate::parallel::{
     self, Chunk, Executor, Fastest, LaneUpdate, PairLoop, Split, TwoSizes, Velocities,
 };
-use crate::rotation::{rotate, rotate_columns, shared_turn, turn_columns};
+use crate::rotation::{
+    rotate, rotate_columns, shared_turn, turn_columns, MeanRateTimes, RateTimes,
+};
 use crate::shape::Mobility;
 use crate::state::{state_hash, Columns, ColumnsMut, Header};
 
@@ -2033,7 +2035,7 @@ impl LaneUpdate for EulerMove<'_> {
         }
         // Cut to the chunk's length, so the lanes' reads need no check of their own.
         let w = &w[a..a + c.ux.len()];
-        rotate_columns::<L, _>(c.ux, c.uy, c.angle, |k| dt * w[k], self.shared);
+        rotate_columns::<L, _>(c.ux, c.uy, c.angle, RateTimes { dt, w }, self.shared);
     }
 }
 
@@ -2065,7 +2067,7 @@ impl LaneUpdate for HeunPredict<'_> {
         }
         if self.turns {
             let w0 = &w0[a..a + c.ux.len()];
-            turn_columns::<L, _>(c.ux, c.uy, |k| dt * w0[k], None);
+            turn_columns::<L, _>(c.ux, c.uy, RateTimes { dt, w: w0 }, None);
         }
     }
 }
@@ -2117,7 +2119,7 @@ impl LaneUpdate for HeunCorrect<'_> {
         c.ux.copy_from_slice(&uxs[r.clone()]);
         c.uy.copy_from_slice(&uys[r]);
         let (w0, w) = (&w0[a..a + c.ux.len()], &w[a..a + c.ux.len()]);
-        let phi = |k: usize| h * (w0[k] + w[k]);
+        let phi = MeanRateTimes { h, w0, w };
         rotate_columns::<L, _>(c.ux, c.uy, c.angle, phi, self.shared);
     }
 }
