@@ -1,13 +1,17 @@
 //! The step's AVX2 copy (shearsim::isa) gives the bits of its baseline copy: for disks, scalar
 //! rods and rods in lanes, every integrator, simple and pure shear, one and two threads,
-//! observed and unobserved steps, through list rebuilds; and its errors are the baseline's.
+//! observed and unobserved steps, through list rebuilds; and its errors are the baseline's. The
+//! disks' AVX2 loop into force pairs (`Layout::with_pair_forces`) gives the bits of the general
+//! loop that runs without them.
 
 use shearsim::engine::{with_engine, Buffers, Start};
 use shearsim::isa::Isa;
 use shearsim::pairloop::PairLoop;
 use shearsim::scene::Scene;
 use shearsim::threads::Threads;
-use shearsim_tests::run_quarters;
+use shearsim_core::contact::Disk;
+use shearsim_core::sim::{Euler, Heun, Scheme};
+use shearsim_tests::{run_quarters, sheared, Owned};
 
 fn scene(n: usize, alpha: f64, flow: &str, integrator: &str) -> Scene {
     Scene::from_toml(&format!(
@@ -82,16 +86,79 @@ fn the_avx2_step_stops_where_the_baseline_stops() {
     let Some(avx2) = avx2_here() else {
         return;
     };
-    // An overlap limit the random start violates: the same step and pair are named.
-    let mut s = scene(1500, 1.0, "simple_shear", "euler");
-    s.run.max_overlap = Some(0.05);
-    let message = |isa: Isa| {
-        let mut bufs = Buffers::for_scene(&s).unwrap();
-        bufs.set_isa(isa);
-        let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
-        format!("{:?}", r.map(|inner| inner.map(|_| ())))
+    // An overlap limit the random start violates: the same step and pair are named, for rods
+    // and for the disks (whose AVX2 loop adds into force pairs).
+    for alpha in [1.0, 0.0] {
+        let mut s = scene(1500, alpha, "simple_shear", "euler");
+        s.run.max_overlap = Some(0.05);
+        let message = |isa: Isa| {
+            let mut bufs = Buffers::for_scene(&s).unwrap();
+            bufs.set_isa(isa);
+            let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
+            format!("{:?}", r.map(|inner| inner.map(|_| ())))
+        };
+        let base = message(Isa::Baseline);
+        assert!(base.contains("Overlap"), "alpha {alpha}: {base}");
+        assert_eq!(message(avx2), base, "alpha {alpha}");
+    }
+}
+
+/// The state hash every 100 steps of 500 of 1000 disks from the random start, with or without
+/// room for the force pairs, in the AVX2 copy or not; and whether the pairs were written.
+fn disk_hashes<S: Scheme>(pairs: bool, avx2: bool) -> (Vec<u64>, bool) {
+    let n = 1000;
+    let mut o = Owned::bidisperse::<S>(
+        n,
+        0.0,
+        0.86,
+        |l| {
+            if pairs {
+                l.with_pair_forces()
+            } else {
+                l
+            }
+        },
+    );
+    let mut sim = o.sim::<Disk, S>(Disk, &sheared(0.2));
+    if avx2 {
+        // SAFETY: only called where the processor has AVX2 (`avx2_here`).
+        #[allow(unsafe_code)]
+        unsafe {
+            sim.use_avx2(true)
+        };
+    }
+    sim.place_random(4).unwrap();
+    let hashes = (0..5)
+        .map(|_| {
+            for _ in 0..100 {
+                sim.step().unwrap();
+            }
+            sim.state_hash()
+        })
+        .collect();
+    drop(sim);
+    // The pairs are the scratch's last columns (no implicit contacts follow them here).
+    let tail = &o.scratch[o.scratch.len() - 2 * n..];
+    (hashes, pairs && tail.iter().any(|&f| f != 0.0))
+}
+
+#[test]
+fn the_disks_force_pairs_give_the_general_loops_bits() {
+    let Some(_) = avx2_here() else {
+        return;
     };
-    let base = message(Isa::Baseline);
-    assert!(base.contains("Overlap"), "{base}");
-    assert_eq!(message(avx2), base);
+    fn check<S: Scheme>(what: &str) {
+        let (general, _) = disk_hashes::<S>(false, true);
+        let (paired, written) = disk_hashes::<S>(true, true);
+        assert!(written, "{what}: the AVX2 loop added into the force pairs");
+        assert_eq!(
+            paired, general,
+            "{what}: force pairs against the general loop"
+        );
+        let (baseline, written) = disk_hashes::<S>(true, false);
+        assert!(!written, "{what}: the baseline copy leaves the pairs alone");
+        assert_eq!(baseline, general, "{what}: the baseline copy");
+    }
+    check::<Euler>("Euler");
+    check::<Heun>("Heun");
 }

@@ -10,8 +10,8 @@
 use glam::DVec2;
 use shearsim::threads::{Pool, Threads};
 use shearsim_core::contact::{Contact, PairKernel, Spherocylinder};
-use shearsim_core::sim::{Euler, Heun, Params, Scheme};
-use shearsim_tests::Owned;
+use shearsim_core::sim::{Euler, Heun, Scheme};
+use shearsim_tests::{sheared, Owned};
 
 /// The rods with the plain loop: one pair at a time, its contact at once (not staged).
 #[derive(Clone, Copy)]
@@ -34,26 +34,15 @@ fn hashes<K: PairKernel, S: Scheme>(
     spines: bool,
     threads: usize,
 ) -> Vec<u64> {
-    let n = 1200;
-    let diameters: Vec<f64> = (0..n).map(|i| if i % 2 == 0 { 1.0 } else { 1.4 }).collect();
-    // phi = 0.84.
-    let area: f64 = diameters
-        .iter()
-        .map(|d| (0.25 * std::f64::consts::PI + alpha) * d * d)
-        .sum();
-    let mut o = Owned::new::<S>((area / 0.84).sqrt(), alpha, &diameters);
-    if spines {
-        o.layout = o.layout.with_spine_list();
-        o.scratch = vec![0.0; o.layout.scratch];
-    }
-    let params = Params {
-        dt: 0.02,
-        gdot: 1e-3,
-        skin: 0.2,
-        cell_size: 0.0,
-    };
+    let mut o = Owned::bidisperse::<S>(1200, alpha, 0.84, |l| {
+        if spines {
+            l.with_spine_list()
+        } else {
+            l
+        }
+    });
     let pool = Pool::new(Threads::new(threads).unwrap());
-    let mut sim = o.sim::<K, S>(kernel, &params);
+    let mut sim = o.sim::<K, S>(kernel, &sheared(0.2));
     if threads > 1 {
         sim.set_parallel(&pool).unwrap();
     }

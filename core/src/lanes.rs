@@ -413,6 +413,9 @@ pub trait Lanes:
     fn lesser(a: Self, b: Self) -> Self;
     /// `a` in the lanes where a > b, `b` in the others (NaN and equal lanes too).
     fn greater(a: Self, b: Self) -> Self;
+    /// Lane k of the first holds `s[2 k]`, of the second `s[2 k + 1]`, for the first
+    /// 2 [`Lanes::N`] elements of `s` (pairs side by side, such as force pairs (F_x, F_y)).
+    fn load_pairs(s: &[f64]) -> (Self, Self);
     /// Lane k holds `s[k]`, for the first [`Lanes::N`] elements of `s` (the compiler turns
     /// this into one load of consecutive elements).
     #[inline(always)]
@@ -472,6 +475,10 @@ macro_rules! lanes_from_inherent {
                 $f::lane(self, k)
             }
             #[inline(always)]
+            fn load_pairs(s: &[f64]) -> ($f, $f) {
+                $f::load_pairs(s)
+            }
+            #[inline(always)]
             fn sqrt(self) -> $f {
                 $f::sqrt(self)
             }
@@ -504,6 +511,12 @@ impl F2 {
     #[inline(always)]
     pub fn gather(f: impl Fn(usize) -> f64) -> F2 {
         F2::new(f(0), f(1))
+    }
+    /// [`Lanes::load_pairs`].
+    #[inline(always)]
+    pub fn load_pairs(s: &[f64]) -> (F2, F2) {
+        let s = &s[..4];
+        (F2::new(s[0], s[2]), F2::new(s[1], s[3]))
     }
     /// The value of lane `k` (0 or 1).
     #[inline(always)]
@@ -571,6 +584,25 @@ mod wide {
         #[inline(always)]
         pub fn sqrt(self) -> F4 {
             F4(unsafe { _mm256_sqrt_pd(self.0) })
+        }
+        /// [`super::Lanes::load_pairs`] in two loads and four shuffles (a gather of eight
+        /// elements took 4.5 instructions per particle more in the disks' velocities).
+        #[inline(always)]
+        pub fn load_pairs(s: &[f64]) -> (F4, F4) {
+            let s = &s[..8];
+            let at = |k: usize| F4::gather(|m| s[k + m]);
+            // x0 y0 x1 y1 and x2 y2 x3 y3 -> x0 y0 x2 y2 and x1 y1 x3 y3 -> the x and the y.
+            let (a, b) = (at(0).0, at(4).0);
+            unsafe {
+                let (lo, hi) = (
+                    _mm256_permute2f128_pd::<0x20>(a, b),
+                    _mm256_permute2f128_pd::<0x31>(a, b),
+                );
+                (
+                    F4(_mm256_unpacklo_pd(lo, hi)),
+                    F4(_mm256_unpackhi_pd(lo, hi)),
+                )
+            }
         }
         #[inline(always)]
         pub fn negated(self) -> F4 {
@@ -756,6 +788,37 @@ mod tests {
                 assert!(!x.gt(y).and(x.le(y)).any());
             }
         }
+    }
+
+    /// Pairs side by side read into lanes: the first lanes the even elements, the second the
+    /// odd ones, at every offset (so unaligned too), NaN and signed zeros bit for bit.
+    fn pairs_load_into_lanes_of<L: Lanes>() {
+        let s = [
+            1.0,
+            -2.0,
+            3.5,
+            -0.0,
+            f64::NAN,
+            6.25,
+            7e-300,
+            -8.0,
+            9.0,
+            0.1,
+            f64::INFINITY,
+            12.0,
+        ];
+        for at in 0..=s.len() - 2 * L::N {
+            let (a, b) = L::load_pairs(&s[at..]);
+            for k in 0..L::N {
+                assert_eq!(a.lane(k).to_bits(), s[at + 2 * k].to_bits(), "{at} {k}");
+                assert_eq!(b.lane(k).to_bits(), s[at + 2 * k + 1].to_bits(), "{at} {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn pairs_load_into_lanes() {
+        in_each_lane_type!(pairs_load_into_lanes_of);
     }
 
     /// [`F4`] is four times the scalar operation, lane by lane (each lane a different pair of

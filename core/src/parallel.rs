@@ -91,20 +91,25 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         self.one_stage::<true, W, _>(rows, want, |i, j, _, c| f(i, j, c))
     }
 
+    /// Whether [`PairLoop::add_central_forces`] has a loop here: a [`PairKernel::CENTRAL`]
+    /// kernel (the disks) in the step's AVX2 copy.
+    pub const CENTRAL_IN_LANES: bool =
+        cfg!(all(target_arch = "x86_64", not(feature = "soft-float"))) && AVX2 && K::CENTRAL;
+
     /// [`PairLoop::add_forces`] of a [`PairKernel::CENTRAL`] kernel (the disks) into the force
-    /// columns, `fx[i] += F`, `fx[j] -= F` (and y) for every listed pair in list order, in the
-    /// step's AVX2 copy: four consecutive entries at a time, in lanes from their rows and
-    /// columns ([`PairKernel::central_lanes`]), the same sums as the loop of
-    /// [`PairKernel::listed`]. `None` where there is no such loop (another kernel, the baseline
-    /// copy): then [`PairLoop::add_forces`] is the loop.
+    /// pairs `pairs` (F_x, F_y of particle i at 2 i and 2 i + 1), `F_i += F`, `F_j -= F` for
+    /// every listed pair in list order, in the step's AVX2 copy: four consecutive entries at a
+    /// time, in lanes from their rows and columns ([`PairKernel::central_lanes`]), the same
+    /// sums as the loop of [`PairKernel::listed`]. `None` where there is no such loop (not
+    /// [`PairLoop::CENTRAL_IN_LANES`]): then [`PairLoop::add_forces`] is the loop. Stops, before
+    /// an add, at a `pairs` shorter than 2 N.
     #[inline(always)]
     pub fn add_central_forces(
         &self,
         rows: Range<usize>,
-        fx: &mut [f64],
-        fy: &mut [f64],
+        pairs: &mut [f64],
     ) -> Option<Result<(), TooClose>> {
-        self.central::<true, true, _>(rows, 0, |_| true, fx, fy)
+        self.central::<true, true, _>(rows, 0, |_| true, pairs, &mut [])
     }
 
     /// [`PairLoop::add_central_forces`] for one worker of the parallel loop, whose force
@@ -123,8 +128,9 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         self.central::<false, ROWS, W>(rows, first, want, fx, fy)
     }
 
-    /// Both of the above: `SERIAL` is the whole columns (`first` 0, every j wanted, the
-    /// columns as long as the state's, which spares the loop its index checks).
+    /// Both of the above: `SERIAL` is the whole system (`first` 0, every j wanted) into force
+    /// pairs `fx` (`fy` unused), as long as the state's columns are, which spares the loop its
+    /// index checks; otherwise the columns `fx`, `fy`.
     #[inline(always)]
     #[allow(unsafe_code)]
     fn central<const SERIAL: bool, const ROWS: bool, W: Fn(usize) -> bool>(
@@ -136,7 +142,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         fy: &mut [f64],
     ) -> Option<Result<(), TooClose>> {
         #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
-        if AVX2 && K::CENTRAL {
+        if Self::CENTRAL_IN_LANES {
             // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
             return Some(unsafe {
                 self.central_forces_avx2::<SERIAL, ROWS, W>(rows, first, want, fx, fy)
@@ -190,18 +196,24 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         let n = c.x.len();
         let (x, y, dia) = (&c.x[..n], &c.y[..n], &c.diameter[..n]);
         // Serial: the columns cut to n, whose checks the entries' own then cover.
-        let (len, first) = if SERIAL { (n, 0) } else { (fx.len(), first) };
-        let (fx, fy) = (&mut fx[..len], &mut fy[..len]);
+        // Serial: the pairs cut to 2 n, whose checks the entries' own then cover.
+        let (fx, fy, first) = if SERIAL {
+            (&mut fx[..2 * n], &mut fy[..0], 0)
+        } else {
+            let len = fx.len();
+            (&mut fx[..len], &mut fy[..len], first)
+        };
         let wanted = |j: usize| SERIAL || want(j);
         // Every caller has checked i, j < n: the entry alone its own, a group the group's.
         let add = |fx: &mut [f64], fy: &mut [f64], i: usize, j: usize, px: f64, py: f64| {
             if SERIAL {
-                // SAFETY: i, j < n (above), and the serial columns are n long (cut above).
+                // SAFETY: i, j < n (above), and the serial pairs are 2 n long (cut above). The
+                // compiler joins each particle's two adds into one of two words.
                 unsafe {
-                    *fx.get_unchecked_mut(i) += px;
-                    *fy.get_unchecked_mut(i) += py;
-                    *fx.get_unchecked_mut(j) -= px;
-                    *fy.get_unchecked_mut(j) -= py;
+                    *fx.get_unchecked_mut(2 * i) += px;
+                    *fx.get_unchecked_mut(2 * i + 1) += py;
+                    *fx.get_unchecked_mut(2 * j) -= px;
+                    *fx.get_unchecked_mut(2 * j + 1) -= py;
                 }
                 return;
             }
@@ -822,9 +834,28 @@ impl Velocities<'_> {
         if AVX2 {
             // SAFETY: AVX2 pair loops (whose callers pass AVX2) are made only below
             // `Sim::advance_avx2`, on a processor checked for it.
-            return unsafe { self.apply_avx2::<K>(first, fx, fy, tau) };
+            return unsafe { self.apply_avx2::<K, false>(first, &[], fx, fy, tau) };
         }
         self.apply_base::<K>(first, fx, fy, tau)
+    }
+
+    /// [`Velocities::apply_block`] from the force pairs `pairs` (F_x, F_y of particle first + k
+    /// at 2 k and 2 k + 1, see [`PairLoop::add_central_forces`]) into the columns vx, vy, w, in
+    /// the step's AVX2 copy (where the pairs are made).
+    #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+    #[inline(always)]
+    #[allow(unsafe_code)]
+    pub fn apply_block_from_pairs<K: PairKernel>(
+        &self,
+        first: usize,
+        pairs: &[f64],
+        vx: &mut [f64],
+        vy: &mut [f64],
+        w: &mut [f64],
+    ) -> Fastest {
+        // SAFETY: force pairs are made only by the AVX2 copy of the disks' loop, below
+        // `Sim::advance_avx2`, on a processor checked for it.
+        unsafe { self.apply_avx2::<K, true>(first, pairs, vx, vy, w) }
     }
 
     #[inline(never)]
@@ -835,32 +866,36 @@ impl Velocities<'_> {
         fy: &mut [f64],
         tau: &mut [f64],
     ) -> Fastest {
-        self.apply::<K, F2>(first, fx, fy, tau)
+        self.apply::<K, F2, false>(first, &[], fx, fy, tau)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     #[inline(never)]
     #[allow(unsafe_code)]
-    unsafe fn apply_avx2<K: PairKernel>(
+    unsafe fn apply_avx2<K: PairKernel, const PAIRS: bool>(
         &self,
         first: usize,
+        pairs: &[f64],
         fx: &mut [f64],
         fy: &mut [f64],
         tau: &mut [f64],
     ) -> Fastest {
         #[cfg(not(feature = "soft-float"))]
-        return self.apply::<K, F4>(first, fx, fy, tau);
+        return self.apply::<K, F4, PAIRS>(first, pairs, fx, fy, tau);
         #[cfg(feature = "soft-float")]
-        self.apply::<K, F2>(first, fx, fy, tau)
+        self.apply::<K, F2, PAIRS>(first, pairs, fx, fy, tau)
     }
 
     /// Turns the forces (fx, fy, tau) of particles first.. (the slices' range) into velocities,
-    /// [`Lanes::N`] particles at a time (the last ones alone).
+    /// [`Lanes::N`] particles at a time (the last ones alone); with `PAIRS` the forces F_x, F_y
+    /// are read from the force pairs `pairs` (2 k and 2 k + 1 for particle first + k) and fx,
+    /// fy only written.
     #[inline(always)]
-    pub fn apply<K: PairKernel, L: Lanes>(
+    pub fn apply<K: PairKernel, L: Lanes, const PAIRS: bool>(
         &self,
         first: usize,
+        pairs: &[f64],
         fx: &mut [f64],
         fy: &mut [f64],
         tau: &mut [f64],
@@ -878,13 +913,13 @@ impl Velocities<'_> {
                     )
                 };
                 let one = |k: usize| if dia[k] > small { (bt, br) } else { (st, sr) };
-                self.apply_with::<K, L>(first, fx, fy, tau, lanes, one)
+                self.apply_with::<K, L, PAIRS>(first, pairs, fx, fy, tau, lanes, one)
             }
             None => {
                 let (mob_t, mob_r) = (&self.mob_t[r.clone()], &self.mob_r[r]);
                 let lanes = |k: usize| (L::load(&mob_t[k..]), L::load(&mob_r[k..]));
                 let one = |k: usize| (mob_t[k], mob_r[k]);
-                self.apply_with::<K, L>(first, fx, fy, tau, lanes, one)
+                self.apply_with::<K, L, PAIRS>(first, pairs, fx, fy, tau, lanes, one)
             }
         }
     }
@@ -892,9 +927,11 @@ impl Velocities<'_> {
     /// [`Velocities::apply`] with the mobilities (translational, rotational) of the lanes'
     /// particles first + k.. from `lanes(k)`, of first + k alone from `one(k)`.
     #[inline(always)]
-    fn apply_with<K: PairKernel, L: Lanes>(
+    #[allow(clippy::too_many_arguments)]
+    fn apply_with<K: PairKernel, L: Lanes, const PAIRS: bool>(
         &self,
         first: usize,
+        pairs: &[f64],
         fx: &mut [f64],
         fy: &mut [f64],
         tau: &mut [f64],
@@ -910,6 +947,7 @@ impl Velocities<'_> {
             &self.cols.uy[r],
         );
         let (fy, tau) = (&mut fy[..len], &mut tau[..len]);
+        let pairs = if PAIRS { &pairs[..2 * len] } else { pairs };
         let (flow, host) = (&self.flow, &self.host);
         // The particles in lanes (the velocities have the scalar form's bits): each lane keeps
         // its own first fastest particle, and the lanes' are combined as the scalar loop would
@@ -924,7 +962,12 @@ impl Velocities<'_> {
             let at_k = |c: &[f64]| L::load(&c[k..]);
             let (hx, hy) = flow.velocity_lanes(at_k(x), at_k(y));
             let (mob, mob_r) = lanes(k);
-            let (ex, ey) = (at_k(fx) * mob, at_k(fy) * mob);
+            let (gx, gy) = if PAIRS {
+                L::load_pairs(&pairs[2 * k..])
+            } else {
+                (at_k(fx), at_k(fy))
+            };
+            let (ex, ey) = (gx * mob, gy * mob);
             let (vx, vy) = (hx + ex, hy + ey);
             let e2 = ex * ex + ey * ey;
             let faster = e2.gt(best);
@@ -958,7 +1001,12 @@ impl Velocities<'_> {
         for k in k..len {
             let (hx, hy) = flow.velocity(x[k], y[k]);
             let (mob_t, mob_r) = one(k);
-            let (ex, ey) = (fx[k] * mob_t, fy[k] * mob_t);
+            let (gx, gy) = if PAIRS {
+                (pairs[2 * k], pairs[2 * k + 1])
+            } else {
+                (fx[k], fy[k])
+            };
+            let (ex, ey) = (gx * mob_t, gy * mob_t);
             fx[k] = hx + ex;
             fy[k] = hy + ey;
             let e2 = ex * ex + ey * ey;
@@ -1556,18 +1604,37 @@ mod tests {
                 flow,
                 host,
             };
-            for torques in [true, false] {
+            // The rods, the disks, and the disks from force pairs (into zeroed columns, which
+            // it only writes).
+            for (torques, pairs) in [(true, false), (false, false), (false, true)] {
                 let [mut fx, mut fy, mut tau] = forces;
+                let mut paired = [0.0; 2 * N];
+                for i in 0..N {
+                    (paired[2 * i], paired[2 * i + 1]) = (fx[i], fy[i]);
+                }
                 let got = if torques {
-                    v.apply::<crate::contact::Spherocylinder, L>(
+                    v.apply::<crate::contact::Spherocylinder, L, false>(
                         0,
+                        &[],
                         &mut fx[..len],
                         &mut fy[..len],
                         &mut tau[..len],
                     )
-                } else {
-                    v.apply::<crate::contact::Disk, L>(
+                } else if pairs {
+                    let [mut vx, mut vy, mut w] = [[0.0; N]; 3];
+                    let got = v.apply::<crate::contact::Disk, L, true>(
                         0,
+                        &paired[..2 * len],
+                        &mut vx[..len],
+                        &mut vy[..len],
+                        &mut w[..len],
+                    );
+                    [fx, fy, tau] = [vx, vy, w];
+                    got
+                } else {
+                    v.apply::<crate::contact::Disk, L, false>(
+                        0,
+                        &[],
                         &mut fx[..len],
                         &mut fy[..len],
                         &mut tau[..len],
@@ -1587,7 +1654,7 @@ mod tests {
                     assert_eq!(
                         bits,
                         [hx + ex, hy + ey, w].map(f64::to_bits),
-                        "case {case} particle {i}"
+                        "case {case} particle {i}, pairs {pairs}"
                     );
                     if ex * ex + ey * ey > speed2 {
                         (fastest, speed2) = (i, ex * ex + ey * ey);
@@ -1821,7 +1888,7 @@ mod tests {
                     advance,
                     min_fraction,
                 };
-                let ([mut fx, mut fy], [mut gx, mut gy]) = ([[0.0; 2000]; 2], [[0.0; 2000]; 2]);
+                let ([mut fx, mut fy], mut g) = ([[0.0; 2000]; 2], [0.0; 4000]);
                 let scalar = pl.add_forces(
                     0..row_end,
                     |_| true,
@@ -1833,12 +1900,13 @@ mod tests {
                         touching += (c.force.x != 0.0) as usize;
                     },
                 );
+                // The serial loop adds into force pairs.
                 let lanes = pl.central_forces_in_lanes::<L, true, true, _>(
                     0..row_end,
                     0,
                     |_| true,
-                    &mut gx,
-                    &mut gy,
+                    &mut g,
+                    &mut [],
                 );
                 let bits = |r: Result<(), TooClose>| r.map_err(|(i, j, o)| (i, j, o.to_bits()));
                 assert_eq!(bits(lanes), bits(scalar), "last entry {last}");
@@ -1846,7 +1914,7 @@ mod tests {
                 if scalar.is_ok() {
                     for i in 0..n {
                         assert_eq!(
-                            [gx[i], gy[i]].map(f64::to_bits),
+                            [g[2 * i], g[2 * i + 1]].map(f64::to_bits),
                             [fx[i], fy[i]].map(f64::to_bits),
                             "particle {i}, last entry {last}"
                         );
@@ -1970,9 +2038,18 @@ mod tests {
                 min_fraction: 0.0,
             };
             stops_if(corrupt, &std::format!("{nbrs:?} {advance:?}"), |fx| {
-                let mut fy = [0.0; 8];
-                let _ =
-                    pl.central_forces_in_lanes::<L, true, true, _>(0..n, 0, |_| true, fx, &mut fy);
+                // The serial loop adds into force pairs: their x.
+                let mut pairs = [0.0; 16];
+                let _ = pl.central_forces_in_lanes::<L, true, true, _>(
+                    0..n,
+                    0,
+                    |_| true,
+                    &mut pairs,
+                    &mut [],
+                );
+                for i in 0..n {
+                    fx[i] = pairs[2 * i];
+                }
             });
         }
     }

@@ -97,8 +97,9 @@ impl Scheme for Heun {
 const BASE_SCRATCH: usize = 7;
 /// The most columns a scheme keeps across stages (Implicit: five vectors of the solve).
 const MAX_SAVED: usize = 15;
-/// The most scratch columns of n words a scheme splits off (two more for a list by spines).
-const MAX_COLUMNS: usize = BASE_SCRATCH + MAX_SAVED + 2;
+/// The most scratch columns of n words a scheme splits off (two more for a list by spines, two
+/// for the disks' force pairs).
+const MAX_COLUMNS: usize = BASE_SCRATCH + MAX_SAVED + 4;
 
 /// The sizes of the buffers a scene needs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -117,6 +118,9 @@ pub struct Layout {
     /// The neighbour list is by spine distance, keeping the orientations of its build (two
     /// scratch columns more; see [`NeighbourList::with_spines`]).
     pub spine_list: bool,
+    /// Room for the force pairs (F_x, F_y) of every particle side by side, which the disks'
+    /// serial AVX2 loop adds to (two scratch columns more; see [`Layout::with_pair_forces`]).
+    pub pair_forces: bool,
 }
 
 impl Layout {
@@ -135,6 +139,7 @@ impl Layout {
             neighbour_capacity,
             contacts: 0,
             spine_list: false,
+            pair_forces: false,
         };
         if S::IMPLICIT {
             layout.with_contacts(implicit::DEFAULT_CONTACTS_PER_PARTICLE * n)
@@ -163,6 +168,22 @@ impl Layout {
         Layout {
             scratch: self.scratch + 2 * column_stride(self.n),
             spine_list: true,
+            ..self
+        }
+    }
+
+    /// The same layout with room for the force pairs of a disk scene: its serial pair loop in
+    /// AVX2 then adds each pair's force to (F_x, F_y) side by side, in two two-word operations
+    /// where the columns F_x and F_y take four one-word ones (the same additions in the same
+    /// order, so the same bits; 16 bytes per particle more). Other kernels, instruction sets
+    /// and thread counts leave it unused; a disk scene without it runs the general loop.
+    pub fn with_pair_forces(self) -> Self {
+        if self.pair_forces {
+            return self;
+        }
+        Layout {
+            scratch: self.scratch + 2 * column_stride(self.n),
+            pair_forces: true,
             ..self
         }
     }
@@ -224,6 +245,13 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     vx: &'a mut [f64],
     vy: &'a mut [f64],
     w: &'a mut [f64],
+    /// The force pairs of [`Layout::with_pair_forces`] (empty without them; only the AVX2
+    /// copy on x86_64 reads them).
+    #[cfg_attr(
+        not(all(target_arch = "x86_64", not(feature = "soft-float"))),
+        allow(dead_code)
+    )]
+    pair_f: &'a mut [f64],
     saved: [&'a mut [f64]; MAX_SAVED],
     /// The implicit scheme's linearised contacts (empty for the others).
     contact_ij: &'a mut [u32],
@@ -392,6 +420,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         if layout.spine_list {
             expected = expected.with_spine_list();
         }
+        if layout.pair_forces {
+            expected = expected.with_pair_forces();
+        }
         if layout.n != n || *layout != expected {
             return Err(Error::BufferLength {
                 which: "layout (particle count or scheme)",
@@ -451,7 +482,12 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 rest = b;
             }
         }
-        let contact_g = rest;
+        let (pair_f, contact_g) = if layout.pair_forces {
+            let (a, b) = split(rest, 2 * column_stride(n));
+            (&mut a[..2 * n], b)
+        } else {
+            split(rest, 0)
+        };
         let alpha = header.alpha;
         for i in 0..n {
             let m = Mobility::new(alpha, cols.diameter[i]);
@@ -516,6 +552,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             vx,
             vy,
             w,
+            pair_f,
             saved,
             contact_ij,
             contact_g,
@@ -1224,6 +1261,32 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 .map(|f| vel.map(|_| f))
                 .map_err(too_close);
         }
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if PairLoop::<K, AVX2>::CENTRAL_IN_LANES
+            && !O::ACTIVE
+            && velocities
+            && self.pair_f.len() == 2 * m
+        {
+            // The disks' loop below, into force pairs: vx, vy and w are only written.
+            let pairs = &mut *self.pair_f;
+            pairs.fill(0.0);
+            let vel = velocities!(self);
+            let mut out = Fastest::default();
+            for rows in parallel::blocks(0..n) {
+                if let Some(added) = pl.add_central_forces(rows.clone(), pairs) {
+                    added.map_err(too_close)?;
+                }
+                let r = rows.clone();
+                out = out.then(vel.apply_block_from_pairs::<K>(
+                    r.start,
+                    &pairs[2 * r.start..2 * r.end],
+                    &mut fx[rows],
+                    &mut fy[r.clone()],
+                    &mut tau[r],
+                ));
+            }
+            return Ok(Some(out));
+        }
         fx.fill(0.0);
         fy.fill(0.0);
         if K::TORQUES {
@@ -1238,16 +1301,12 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let vel = velocities!(self);
             let mut out = Fastest::default();
             for rows in parallel::blocks(0..n) {
-                let central = pl.add_central_forces(rows.clone(), fx, fy);
-                central
-                    .unwrap_or_else(|| {
-                        pl.add_forces(
-                            rows.clone(),
-                            |_| true,
-                            |i, j, c| add_pair::<K>(fx, fy, tau, i, j, c),
-                        )
-                    })
-                    .map_err(too_close)?;
+                pl.add_forces(
+                    rows.clone(),
+                    |_| true,
+                    |i, j, c| add_pair::<K>(fx, fy, tau, i, j, c),
+                )
+                .map_err(too_close)?;
                 let r = rows.clone();
                 out = out.then(vel.apply_block::<K, AVX2>(
                     r.start,

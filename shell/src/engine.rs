@@ -362,6 +362,12 @@ impl Buffers {
         } else {
             layout
         };
+        // The disks (alpha = 0, see `run_with`) add their forces in pairs.
+        let layout = if p.alpha == 0.0 {
+            layout.with_pair_forces()
+        } else {
+            layout
+        };
         let mut arena = vec![0.0; layout.arena];
         {
             let cols = ColumnsMut::split(&mut arena, n)?;

@@ -38,6 +38,22 @@ impl Owned {
         }
     }
 
+    /// `n` particles of diameters 1 and 1.4 by turns at packing fraction `phi`, in the layout
+    /// `layout` makes of the scheme's (a list by spines, force pairs: fresh scratch to match).
+    pub fn bidisperse<S: Scheme>(
+        n: usize,
+        alpha: f64,
+        phi: f64,
+        layout: impl FnOnce(Layout) -> Layout,
+    ) -> Owned {
+        let d: Vec<f64> = (0..n).map(|i| if i % 2 == 0 { 1.0 } else { 1.4 }).collect();
+        let l = shearsim_core::init::box_length(phi, alpha, &d).unwrap();
+        let mut o = Owned::new::<S>(l, alpha, &d);
+        o.layout = layout(o.layout);
+        o.scratch = vec![0.0; o.layout.scratch];
+        o
+    }
+
     pub fn columns(&mut self) -> ColumnsMut<'_> {
         let n = self.header.n as usize;
         ColumnsMut::split(&mut self.arena, n).unwrap()
@@ -54,6 +70,16 @@ impl Owned {
             params,
         )
         .expect("test simulation builds")
+    }
+}
+
+/// Simple shear at gdot = 1e-3 in steps of dt = 0.02, the list with skin `skin`.
+pub fn sheared(skin: f64) -> Params {
+    Params {
+        dt: 0.02,
+        gdot: 1e-3,
+        skin,
+        cell_size: 0.0,
     }
 }
 
