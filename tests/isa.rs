@@ -11,7 +11,7 @@ use shearsim::scene::Scene;
 use shearsim::threads::Threads;
 use shearsim_core::contact::Disk;
 use shearsim_core::sim::{Euler, Heun, Scheme};
-use shearsim_tests::{run_quarters, sheared, Owned};
+use shearsim_tests::{run_quarters, sheared, use_avx2, Owned};
 
 fn scene(n: usize, alpha: f64, flow: &str, integrator: &str) -> Scene {
     Scene::from_toml(&format!(
@@ -120,13 +120,7 @@ fn disk_hashes<S: Scheme>(pairs: bool, avx2: bool) -> (Vec<u64>, bool) {
         },
     );
     let mut sim = o.sim::<Disk, S>(Disk, &sheared(0.2));
-    if avx2 {
-        // SAFETY: only called where the processor has AVX2 (`avx2_here`).
-        #[allow(unsafe_code)]
-        unsafe {
-            sim.use_avx2(true)
-        };
-    }
+    use_avx2(&mut sim, avx2);
     sim.place_random(4).unwrap();
     let hashes = (0..5)
         .map(|_| {

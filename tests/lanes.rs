@@ -4,14 +4,15 @@
 //! uses from N = 2048 on), with and without sifting out the pairs beyond the reach first
 //! (`in_lanes(sift)`; `shearsim` sifts a list by centres). Over a dense sheared run from the
 //! random start (deep overlaps, crossing-free placement, parallel and crossing-close pairs), with
-//! Euler and Heun, listed by centres and by spines, on one and two threads. The lane kernel's
-//! own test (core/src/contact.rs) compares single pair evaluations bit for bit.
+//! Euler and Heun, listed by centres and by spines, on one and two threads. And the lane loop,
+//! in both copies, stops at the plain loop's pair when one overlaps beyond the limit. The lane
+//! kernel's own test (core/src/contact.rs) compares single pair evaluations bit for bit.
 
 use glam::DVec2;
 use shearsim::threads::{Pool, Threads};
 use shearsim_core::contact::{Contact, PairKernel, Spherocylinder};
 use shearsim_core::sim::{Euler, Heun, Scheme};
-use shearsim_tests::{sheared, Owned};
+use shearsim_tests::{has_avx2, sheared, use_avx2, Owned};
 
 /// The rods with the plain loop: one pair at a time, its contact at once (not staged).
 #[derive(Clone, Copy)]
@@ -94,6 +95,58 @@ fn the_staged_and_lane_loops_give_the_bits_of_the_plain_loop() {
                     let what = format!("lanes, sift {sift}");
                     same_as(&plain, rods.in_lanes(sift), alpha, spines, threads, &what);
                 }
+            }
+        }
+    }
+}
+
+/// The error of the first step that violates the overlap limit `limit` (the random start does)
+/// with `kernel`, in the AVX2 copy where `avx2`, the limit set after `free` steps without.
+fn first_stop<K: PairKernel>(
+    kernel: K,
+    alpha: f64,
+    (free, limit): (usize, f64),
+    avx2: bool,
+) -> String {
+    let mut o = Owned::bidisperse::<Euler>(1200, alpha, 0.84, |l| l);
+    let mut sim = o.sim::<K, Euler>(kernel, &sheared(0.2));
+    use_avx2(&mut sim, avx2);
+    sim.place_random(9).unwrap();
+    for _ in 0..free {
+        sim.step().unwrap();
+    }
+    sim.set_overlap_limit(limit).unwrap();
+    let stop = (0..50).find_map(|_| sim.step().err());
+    format!("{stop:?}")
+}
+
+#[test]
+fn the_lane_loop_stops_where_the_plain_loop_stops() {
+    let avx2 = has_avx2();
+    if !avx2 {
+        eprintln!("SKIPPED (the AVX2 cases only): this processor does not run AVX2");
+    }
+    // Limits (set after some free steps) that stop at the list's first pair (0, 1), and at
+    // pairs further into a batch: (6, 8) for alpha = 0.001, (22, 25) and (412, 459) for 1.
+    for (alpha, limit) in [
+        (0.001, (0, 0.05)),
+        (0.001, (0, 0.6)),
+        (0.001, (20, 0.3)),
+        (1.0, (0, 0.05)),
+        (1.0, (20, 0.8)),
+        (1.0, (0, 0.995)),
+    ] {
+        let rods = Spherocylinder::new(alpha);
+        let plain = first_stop(OneStage(rods), alpha, limit, false);
+        assert!(plain.contains("Overlap"), "alpha {alpha}: {plain}");
+        for sift in [false, true] {
+            for copy in [false, true] {
+                if copy && !avx2 {
+                    continue;
+                }
+                let lanes = first_stop(rods.in_lanes(sift), alpha, limit, copy);
+                let what = format!("alpha {alpha}, limit {limit:?}, sift {sift}, AVX2 {copy}");
+                assert_eq!(lanes, plain, "{what}");
             }
         }
     }

@@ -139,6 +139,13 @@ pub struct LaneContacts<L: Lanes = F2> {
 }
 
 impl<L: Lanes> LaneContacts<L> {
+    /// The lanes whose r is below `fraction` of d (the test of [`Contact`]'s r and d, lane by
+    /// lane the same comparison).
+    #[inline(always)]
+    pub fn closer_than(&self, fraction: f64) -> L::Mask {
+        self.r.lt(L::splat(fraction) * self.d)
+    }
+
     /// The contact of lane `k` (below [`Lanes::N`]).
     #[inline(always)]
     pub fn get(&self, k: usize) -> Contact {

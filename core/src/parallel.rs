@@ -668,13 +668,19 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         }
         for (some, t) in batch[..m].chunks(L::N).zip(touches.iter()) {
             let c = t.contacts();
-            for (k, p) in some.iter().enumerate() {
-                let (i, j) = (p.i as usize, p.j as usize);
-                let c = c.get(k);
-                if c.r < self.min_fraction * c.d {
-                    return Err((i, j, c.overlap()));
+            // One test of the lanes against the overlap limit, then each pair alone only when
+            // one of the lanes is (maybe one past the pairs shown): the first such pair stops
+            // the loop, before any of the chunk's pairs is shown (as the disks' loop does).
+            if c.closer_than(self.min_fraction).any() {
+                for (k, p) in some.iter().enumerate() {
+                    let c = c.get(k);
+                    if c.r < self.min_fraction * c.d {
+                        return Err((p.i as usize, p.j as usize, c.overlap()));
+                    }
                 }
-                f(i, j, &c);
+            }
+            for (k, p) in some.iter().enumerate() {
+                f(p.i as usize, p.j as usize, &c.get(k));
             }
         }
         Ok(())

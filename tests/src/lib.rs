@@ -73,6 +73,32 @@ impl Owned {
     }
 }
 
+/// Whether this processor runs the step's AVX2 copy (x86_64 with AVX2).
+pub fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
+/// Runs `sim`'s steps in the AVX2 copy when `on`; panics where the processor lacks it (ask
+/// [`has_avx2`] first).
+pub fn use_avx2<K: PairKernel, S: Scheme>(sim: &mut Sim<'_, K, S>, on: bool) {
+    if !on {
+        return;
+    }
+    assert!(
+        has_avx2(),
+        "the AVX2 copy asked for on a processor without AVX2"
+    );
+    // SAFETY: the processor has AVX2 (checked above).
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    unsafe {
+        sim.use_avx2(true)
+    };
+}
+
 /// Simple shear at gdot = 1e-3 in steps of dt = 0.02, the list with skin `skin`.
 pub fn sheared(skin: f64) -> Params {
     Params {
