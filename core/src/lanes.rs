@@ -586,7 +586,7 @@ mod wide {
             F4(unsafe { _mm256_sqrt_pd(self.0) })
         }
         /// [`super::Lanes::load_pairs`] in two loads and four shuffles (a gather of eight
-        /// elements took 4.5 instructions per particle more in the disks' velocities).
+        /// elements took 1.2 instructions per particle more in the disks' velocities).
         #[inline(always)]
         pub fn load_pairs(s: &[f64]) -> (F4, F4) {
             let s = &s[..8];

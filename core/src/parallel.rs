@@ -195,7 +195,6 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         let c = &self.cols;
         let n = c.x.len();
         let (x, y, dia) = (&c.x[..n], &c.y[..n], &c.diameter[..n]);
-        // Serial: the columns cut to n, whose checks the entries' own then cover.
         // Serial: the pairs cut to 2 n, whose checks the entries' own then cover.
         let (fx, fy, first) = if SERIAL {
             (&mut fx[..2 * n], &mut fy[..0], 0)
@@ -847,11 +846,12 @@ impl Velocities<'_> {
 
     /// [`Velocities::apply_block`] from the force pairs `pairs` (F_x, F_y of particle first + k
     /// at 2 k and 2 k + 1, see [`PairLoop::add_central_forces`]) into the columns vx, vy, w, in
-    /// the step's AVX2 copy (where the pairs are made).
+    /// the step's AVX2 copy (where the pairs are made; crate-private, as its caller must be
+    /// below `Sim::advance_avx2`).
     #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
     #[inline(always)]
     #[allow(unsafe_code)]
-    pub fn apply_block_from_pairs<K: PairKernel>(
+    pub(crate) fn apply_block_from_pairs<K: PairKernel>(
         &self,
         first: usize,
         pairs: &[f64],

@@ -1273,9 +1273,9 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             let vel = velocities!(self);
             let mut out = Fastest::default();
             for rows in parallel::blocks(0..n) {
-                if let Some(added) = pl.add_central_forces(rows.clone(), pairs) {
-                    added.map_err(too_close)?;
-                }
+                pl.add_central_forces(rows.clone(), pairs)
+                    .expect("a loop into force pairs where CENTRAL_IN_LANES")
+                    .map_err(too_close)?;
                 let r = rows.clone();
                 out = out.then(vel.apply_block_from_pairs::<K>(
                     r.start,
