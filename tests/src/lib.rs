@@ -97,6 +97,8 @@ pub fn use_avx2<K: PairKernel, S: Scheme>(sim: &mut Sim<'_, K, S>, on: bool) {
     unsafe {
         sim.use_avx2(true)
     };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = sim;
 }
 
 /// Simple shear at gdot = 1e-3 in steps of dt = 0.02, the list with skin `skin`.
