@@ -10,7 +10,7 @@ use shearsim::pairloop::PairLoop;
 use shearsim::scene::Scene;
 use shearsim::threads::Threads;
 use shearsim_core::contact::Disk;
-use shearsim_core::sim::{Euler, Heun, Scheme};
+use shearsim_core::sim::{Euler, Heun, Layout, Scheme};
 use shearsim_tests::{run_quarters, sheared, use_avx2, Owned};
 
 fn scene(n: usize, alpha: f64, flow: &str, integrator: &str) -> Scene {
@@ -104,7 +104,9 @@ fn the_avx2_step_stops_where_the_baseline_stops() {
 }
 
 /// The state hash every 100 steps of 500 of 1000 disks from the random start, with or without
-/// room for the force pairs, in the AVX2 copy or not; and whether the pairs were written.
+/// room for the force pairs, in the AVX2 copy or not; and whether the pairs were used. They
+/// start as ones, not zeros (the caller's scratch may hold anything): the loop must clear them
+/// before its first sums, and leaves them zero after each step, as the velocities read them.
 fn disk_hashes<S: Scheme>(pairs: bool, avx2: bool) -> (Vec<u64>, bool) {
     let n = 1000;
     let mut o = Owned::bidisperse::<S>(
@@ -119,6 +121,14 @@ fn disk_hashes<S: Scheme>(pairs: bool, avx2: bool) -> (Vec<u64>, bool) {
             }
         },
     );
+    // The pairs are the first 2 n words of the scratch's last (padded) columns: no implicit
+    // contacts follow them here.
+    let plain = Layout::new::<S>(n, o.layout.max_cells, o.layout.neighbour_capacity);
+    let padded = plain.with_pair_forces().scratch - plain.scratch;
+    let tail = o.scratch.len() - padded;
+    if pairs {
+        o.scratch[tail..].fill(1.0);
+    }
     let mut sim = o.sim::<Disk, S>(Disk, &sheared(0.2));
     use_avx2(&mut sim, avx2);
     sim.place_random(4).unwrap();
@@ -131,9 +141,14 @@ fn disk_hashes<S: Scheme>(pairs: bool, avx2: bool) -> (Vec<u64>, bool) {
         })
         .collect();
     drop(sim);
-    // The pairs are the scratch's last columns (no implicit contacts follow them here).
-    let tail = &o.scratch[o.scratch.len() - 2 * n..];
-    (hashes, pairs && tail.iter().any(|&f| f != 0.0))
+    let tail = &o.scratch[tail..tail + 2 * n];
+    let ones = tail.iter().all(|&f| f == 1.0);
+    let zeros = tail.iter().all(|&f| f.to_bits() == 0);
+    assert!(
+        !pairs || ones || zeros,
+        "the pairs are left as ones or as zeros"
+    );
+    (hashes, pairs && zeros)
 }
 
 #[test]

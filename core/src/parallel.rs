@@ -839,7 +839,7 @@ impl Velocities<'_> {
         if AVX2 {
             // SAFETY: AVX2 pair loops (whose callers pass AVX2) are made only below
             // `Sim::advance_avx2`, on a processor checked for it.
-            return unsafe { self.apply_avx2::<K, false>(first, &[], fx, fy, tau) };
+            return unsafe { self.apply_avx2::<K, false>(first, &mut [], fx, fy, tau) };
         }
         self.apply_base::<K>(first, fx, fy, tau)
     }
@@ -847,14 +847,14 @@ impl Velocities<'_> {
     /// [`Velocities::apply_block`] from the force pairs `pairs` (F_x, F_y of particle first + k
     /// at 2 k and 2 k + 1, see [`PairLoop::add_central_forces`]) into the columns vx, vy, w, in
     /// the step's AVX2 copy (where the pairs are made; crate-private, as its caller must be
-    /// below `Sim::advance_avx2`).
+    /// below `Sim::advance_avx2`). The pairs read are set to zero, ready for the next sums.
     #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
     #[inline(always)]
     #[allow(unsafe_code)]
     pub(crate) fn apply_block_from_pairs<K: PairKernel>(
         &self,
         first: usize,
-        pairs: &[f64],
+        pairs: &mut [f64],
         vx: &mut [f64],
         vy: &mut [f64],
         w: &mut [f64],
@@ -872,7 +872,7 @@ impl Velocities<'_> {
         fy: &mut [f64],
         tau: &mut [f64],
     ) -> Fastest {
-        self.apply::<K, F2, false>(first, &[], fx, fy, tau)
+        self.apply::<K, F2, false>(first, &mut [], fx, fy, tau)
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -882,7 +882,7 @@ impl Velocities<'_> {
     unsafe fn apply_avx2<K: PairKernel, const PAIRS: bool>(
         &self,
         first: usize,
-        pairs: &[f64],
+        pairs: &mut [f64],
         fx: &mut [f64],
         fy: &mut [f64],
         tau: &mut [f64],
@@ -895,13 +895,15 @@ impl Velocities<'_> {
 
     /// Turns the forces (fx, fy, tau) of particles first.. (the slices' range) into velocities,
     /// [`Lanes::N`] particles at a time (the last ones alone); with `PAIRS` the forces F_x, F_y
-    /// are read from the force pairs `pairs` (2 k and 2 k + 1 for particle first + k) and fx,
-    /// fy only written.
+    /// are read from the force pairs `pairs` (2 k and 2 k + 1 for particle first + k), which are
+    /// then set to zero, and fx, fy only written. (Zeroed here, where the pairs were just read,
+    /// the pairs' column is not written once more in a pass of its own before the next sums:
+    /// 4.6% of a step at N = 262144, where it does not stay in the caches.)
     #[inline(always)]
     pub fn apply<K: PairKernel, L: Lanes, const PAIRS: bool>(
         &self,
         first: usize,
-        pairs: &[f64],
+        pairs: &mut [f64],
         fx: &mut [f64],
         fy: &mut [f64],
         tau: &mut [f64],
@@ -937,7 +939,7 @@ impl Velocities<'_> {
     fn apply_with<K: PairKernel, L: Lanes, const PAIRS: bool>(
         &self,
         first: usize,
-        pairs: &[f64],
+        pairs: &mut [f64],
         fx: &mut [f64],
         fy: &mut [f64],
         tau: &mut [f64],
@@ -953,7 +955,7 @@ impl Velocities<'_> {
             &self.cols.uy[r],
         );
         let (fy, tau) = (&mut fy[..len], &mut tau[..len]);
-        let pairs = if PAIRS { &pairs[..2 * len] } else { pairs };
+        let pairs = if PAIRS { &mut pairs[..2 * len] } else { pairs };
         let (flow, host) = (&self.flow, &self.host);
         // The particles in lanes (the velocities have the scalar form's bits): each lane keeps
         // its own first fastest particle, and the lanes' are combined as the scalar loop would
@@ -969,7 +971,10 @@ impl Velocities<'_> {
             let (hx, hy) = flow.velocity_lanes(at_k(x), at_k(y));
             let (mob, mob_r) = lanes(k);
             let (gx, gy) = if PAIRS {
-                L::load_pairs(&pairs[2 * k..])
+                let p = &mut pairs[2 * k..2 * k + 2 * L::N];
+                let g = L::load_pairs(p);
+                p.fill(0.0);
+                g
             } else {
                 (at_k(fx), at_k(fy))
             };
@@ -1008,7 +1013,9 @@ impl Velocities<'_> {
             let (hx, hy) = flow.velocity(x[k], y[k]);
             let (mob_t, mob_r) = one(k);
             let (gx, gy) = if PAIRS {
-                (pairs[2 * k], pairs[2 * k + 1])
+                let g = (pairs[2 * k], pairs[2 * k + 1]);
+                (pairs[2 * k], pairs[2 * k + 1]) = (0.0, 0.0);
+                g
             } else {
                 (fx[k], fy[k])
             };
@@ -1621,7 +1628,7 @@ mod tests {
                 let got = if torques {
                     v.apply::<crate::contact::Spherocylinder, L, false>(
                         0,
-                        &[],
+                        &mut [],
                         &mut fx[..len],
                         &mut fy[..len],
                         &mut tau[..len],
@@ -1630,17 +1637,27 @@ mod tests {
                     let [mut vx, mut vy, mut w] = [[0.0; N]; 3];
                     let got = v.apply::<crate::contact::Disk, L, true>(
                         0,
-                        &paired[..2 * len],
+                        &mut paired[..2 * len],
                         &mut vx[..len],
                         &mut vy[..len],
                         &mut w[..len],
                     );
+                    // The pairs read are zero now (+0: -0 would not add as 0 does), the rest
+                    // untouched.
+                    for (k, p) in paired.iter().enumerate() {
+                        let want = if k < 2 * len {
+                            0.0
+                        } else {
+                            forces[k % 2][k / 2]
+                        };
+                        assert_eq!(p.to_bits(), want.to_bits(), "case {case} pair word {k}");
+                    }
                     [fx, fy, tau] = [vx, vy, w];
                     got
                 } else {
                     v.apply::<crate::contact::Disk, L, false>(
                         0,
-                        &[],
+                        &mut [],
                         &mut fx[..len],
                         &mut fy[..len],
                         &mut tau[..len],

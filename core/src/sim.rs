@@ -252,6 +252,14 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
         allow(dead_code)
     )]
     pair_f: &'a mut [f64],
+    /// Whether every force pair is +0 (as the velocities leave them after a step's sums); when
+    /// not, the loop clears them first (the caller's scratch may hold anything, and a step that
+    /// stopped with an error leaves sums behind).
+    #[cfg_attr(
+        not(all(target_arch = "x86_64", not(feature = "soft-float"))),
+        allow(dead_code)
+    )]
+    pair_f_zero: bool,
     saved: [&'a mut [f64]; MAX_SAVED],
     /// The implicit scheme's linearised contacts (empty for the others).
     contact_ij: &'a mut [u32],
@@ -553,6 +561,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             vy,
             w,
             pair_f,
+            pair_f_zero: false,
             saved,
             contact_ij,
             contact_g,
@@ -1267,9 +1276,14 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             && velocities
             && self.pair_f.len() == 2 * m
         {
-            // The disks' loop below, into force pairs: vx, vy and w are only written.
+            // The disks' loop below, into force pairs: vx, vy and w are only written, and the
+            // velocities set the pairs they read back to zero (no pass of its own clears them).
             let pairs = &mut *self.pair_f;
-            pairs.fill(0.0);
+            if !self.pair_f_zero {
+                pairs.fill(0.0);
+            }
+            // Until every block's velocities have read their pairs.
+            self.pair_f_zero = false;
             let vel = velocities!(self);
             let mut out = Fastest::default();
             for rows in parallel::blocks(0..n) {
@@ -1279,12 +1293,13 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 let r = rows.clone();
                 out = out.then(vel.apply_block_from_pairs::<K>(
                     r.start,
-                    &pairs[2 * r.start..2 * r.end],
+                    &mut pairs[2 * r.start..2 * r.end],
                     &mut fx[rows],
                     &mut fy[r.clone()],
                     &mut tau[r],
                 ));
             }
+            self.pair_f_zero = true;
             return Ok(Some(out));
         }
         fx.fill(0.0);
