@@ -49,6 +49,7 @@ use glam::DVec2;
 use heapless::Vec as FixedVec;
 
 use crate::error::Error;
+use crate::lanes::{Lanes, F2};
 use crate::lees_edwards::LeesEdwards;
 use crate::parallel::{Executor, RowTask, Task, MAX_WORKERS};
 use crate::spine_distance::{closest_separation, spine_closest_points};
@@ -373,6 +374,12 @@ impl<'a> NeighbourList<'a> {
     /// [`NeighbourList::largest_deviation2`] by spines: the largest deviation of a spine point
     /// from its affinely moved place, |r - A r0| + h |u - A u0| for the spine's half-length h
     /// (a point s u moves by the centre's deviation plus s (u - A u0)).
+    ///
+    /// Two particles at a time in lanes ([`F2`]: the two square roots of each particle are the
+    /// check's cost, and at N = 262144 with rods at alpha = 1 the check took 4% of the step,
+    /// perf), the last one alone; each lane has the scalar form's bits (the same operations, the
+    /// images chosen by masks as in [`LeesEdwards::separation_lanes`]), and a maximum of the
+    /// same numbers is the same number whatever their order.
     fn largest_spine_deviation2(
         &self,
         sp: &Spines<'_>,
@@ -395,30 +402,91 @@ impl<'a> NeighbourList<'a> {
             &cols.uy[r.clone()],
             &cols.diameter[range],
         );
+        let n = x.len();
+        let (x0, y0, ux0, uy0) = (&x0[..n], &y0[..n], &ux0[..n], &uy0[..n]);
+        let (y, ux, uy, dia) = (&y[..n], &ux[..n], &uy[..n], &dia[..n]);
         let (fx, fy) = (bx.lx / self.lx0, bx.ly / self.ly0);
         let dg = strain - self.strain0;
-        let mut most: f64 = 0.0;
-        for i in 0..x.len() {
-            let (dx, dy, ax, ay) = if self.settings.deforming {
-                let (dx, dy) = bx.separation(x0[i] * fx, y0[i] * fy, x[i], y[i]);
-                (dx, dy, fx * ux0[i], fy * uy0[i])
+        let deforming = self.settings.deforming;
+        let h = sp.half_alpha;
+        let mut most = F2::splat(0.0);
+        let mut k = 0;
+        while k + F2::N <= n {
+            let at = |c: &[f64]| <F2 as Lanes>::load(&c[k..]);
+            let (dx, dy, ax, ay) = if deforming {
+                let (fxl, fyl) = (F2::splat(fx), F2::splat(fy));
+                let (dx, dy) = bx.separation_lanes(at(x0) * fxl, at(y0) * fyl, at(x), at(y));
+                (dx, dy, fxl * at(ux0), fyl * at(uy0))
             } else {
-                let (mut dx, dy) = bx.separation(x0[i] + dg * y0[i], y0[i], x[i], y[i]);
-                if dx > bx.half_lx {
-                    dx -= bx.lx;
-                } else if dx < -bx.half_lx {
-                    dx += bx.lx;
-                }
-                (dx, dy, ux0[i] + dg * uy0[i], uy0[i])
+                let dgl = F2::splat(dg);
+                let (dx, dy) = bx.separation_lanes(at(x0) + dgl * at(y0), at(y0), at(x), at(y));
+                // The affinely advected reference point may sit outside the box: reduce once
+                // more.
+                let (right, left) = (dx.gt(F2::splat(bx.half_lx)), dx.lt(F2::splat(-bx.half_lx)));
+                let lx = F2::select(right, F2::splat(bx.lx), F2::splat(0.0));
+                let dx = dx - F2::select(left, F2::splat(-bx.lx), lx);
+                (dx, dy, at(ux0) + dgl * at(uy0), at(uy0))
             };
-            let (ex, ey) = (ux[i] - ax, uy[i] - ay);
-            let m = crate::lanes::sqrt(dx * dx + dy * dy)
-                + sp.half_alpha * dia[i] * crate::lanes::sqrt(ex * ex + ey * ey);
-            if m > most {
-                most = m;
+            let (ex, ey) = (at(ux) - ax, at(uy) - ay);
+            let m =
+                (dx * dx + dy * dy).sqrt() + F2::splat(h) * at(dia) * (ex * ex + ey * ey).sqrt();
+            most = F2::select(m.gt(most), m, most);
+            k += F2::N;
+        }
+        let mut m_all: f64 = 0.0;
+        for l in 0..F2::N {
+            if most.lane(l) > m_all {
+                m_all = most.lane(l);
             }
         }
-        most * most
+        for i in k..n {
+            let m = self.spine_deviation(
+                bx,
+                fx,
+                fy,
+                dg,
+                h,
+                (x0[i], y0[i], ux0[i], uy0[i]),
+                (x[i], y[i], ux[i], uy[i]),
+                dia[i],
+            );
+            if m > m_all {
+                m_all = m;
+            }
+        }
+        m_all * m_all
+    }
+
+    /// One particle's |r - A r0| + h d |u - A u0| ([`NeighbourList::largest_spine_deviation2`])
+    /// from its build's (x0, y0, ux0, uy0) and its (x, y, ux, uy), diameter d.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn spine_deviation(
+        &self,
+        bx: &LeesEdwards,
+        fx: f64,
+        fy: f64,
+        dg: f64,
+        h: f64,
+        (x0, y0, ux0, uy0): (f64, f64, f64, f64),
+        (x, y, ux, uy): (f64, f64, f64, f64),
+        d: f64,
+    ) -> f64 {
+        let (dx, dy, ax, ay) = if self.settings.deforming {
+            let (dx, dy) = bx.separation(x0 * fx, y0 * fy, x, y);
+            (dx, dy, fx * ux0, fy * uy0)
+        } else {
+            let (mut dx, dy) = bx.separation(x0 + dg * y0, y0, x, y);
+            // The affinely advected reference point may sit outside the box: reduce once more.
+            if dx > bx.half_lx {
+                dx -= bx.lx;
+            } else if dx < -bx.half_lx {
+                dx += bx.lx;
+            }
+            (dx, dy, ux0 + dg * uy0, uy0)
+        };
+        let (ex, ey) = (ux - ax, uy - ay);
+        crate::lanes::sqrt(dx * dx + dy * dy) + h * d * crate::lanes::sqrt(ex * ex + ey * ey)
     }
 
     /// The bound of the largest deviation that [`NeighbourList::quick_answer`] uses.
@@ -886,6 +954,12 @@ mod tests {
         (1.0 + ALPHA) * 0.5 * (a + b)
     }
 
+    /// Turns the orientation (ux, uy) by the angle phi.
+    fn turn_by(ux: &mut f64, uy: &mut f64, phi: f64) {
+        let (c, s) = (libm::cos(phi), libm::sin(phi));
+        (*ux, *uy) = (c * *ux - s * *uy, s * *ux + c * *uy);
+    }
+
     /// The spine distance of rods i and j, and their d.
     fn spine_distance(view: &Columns<'_>, bx: &LeesEdwards, i: usize, j: usize) -> (f64, f64) {
         let (dx, dy) = bx.separation(view.x[i], view.y[i], view.x[j], view.y[j]);
@@ -928,11 +1002,16 @@ mod tests {
         }
 
         fn list(&mut self, skin: f64) -> NeighbourList<'_> {
+            self.list_of(skin, false)
+        }
+
+        /// With `deforming`, a list for pure shear (the box stretches).
+        fn list_of(&mut self, skin: f64, deforming: bool) -> NeighbourList<'_> {
             let settings = ListSettings {
                 skin,
                 min_cell: 0.0,
                 shear_factor: 1.5,
-                deforming: false,
+                deforming,
             };
             NeighbourList::new(
                 &mut self.x0,
@@ -1021,11 +1100,10 @@ mod tests {
                 let (a, r) = (2.0 * core::f64::consts::PI * next(), step * next());
                 cols.x[i] += dg * cols.y[i] + r * libm::cos(a);
                 cols.y[i] += r * libm::sin(a);
-                let phi = turn * (2.0 * next() - 1.0);
-                let (c, s) = (libm::cos(phi), libm::sin(phi));
-                (cols.ux[i], cols.uy[i]) = (
-                    c * cols.ux[i] - s * cols.uy[i],
-                    s * cols.ux[i] + c * cols.uy[i],
+                turn_by(
+                    &mut cols.ux[i],
+                    &mut cols.uy[i],
+                    turn * (2.0 * next() - 1.0),
                 );
             }
             let view = cols.view();
@@ -1069,6 +1147,82 @@ mod tests {
             touching > M * kept,
             "{touching} contacts in {kept} kept lists"
         );
+    }
+
+    #[test]
+    fn the_spine_check_in_lanes_finds_the_largest_scalar_deviation() {
+        // The exact check by spines takes two particles at a time in lanes, the last one of an
+        // odd range alone: over the whole range it must give the bits of the largest of the
+        // particles' deviations, each from a range of one (the scalar form). Moves and turns
+        // of all sizes, so that some particles' advected references cross the box sides (the
+        // images the lanes choose by masks), in simple shear with and without strain and in
+        // pure shear, whose box stretches.
+        use crate::state::ColumnsMut;
+        let mut start = [0.0; 6 * M];
+        let l = random_rods(&mut start);
+        let mut next = uniform(11);
+        for deforming in [false, true] {
+            let mut bufs = Buffers::new();
+            let mut list = bufs.list_of(0.3, deforming);
+            let bx0 = LeesEdwards::new(l, 0.3);
+            {
+                let cols = ColumnsMut::split(&mut start, M).unwrap();
+                list.build(&cols.view(), &bx0, 0.0, rod_reach, None)
+                    .unwrap();
+            }
+            for trial in 0..40 {
+                let (step, turn) = (3.0 * next(), 2.0 * next());
+                // Up to 3 in simple shear: then dg y0 reaches past the box side, where the
+                // advected reference needs the second reduction.
+                let dg = match trial % 3 {
+                    0 => 0.0,
+                    1 => 0.5 * next() - 0.25,
+                    _ if deforming => 0.5 * next() - 0.25,
+                    _ => 6.0 * next() - 3.0,
+                };
+                let mut arena = start;
+                let cols = ColumnsMut::split(&mut arena, M).unwrap();
+                let bx = if deforming {
+                    let stretch = 1.0 + dg;
+                    LeesEdwards::rect(l * stretch, l / stretch, 0.0)
+                } else {
+                    LeesEdwards::new(l, crate::lees_edwards::advance_offset(0.3, dg))
+                };
+                for i in 0..M {
+                    let (a, r) = (2.0 * core::f64::consts::PI * next(), step * next());
+                    let (mut x, mut y) = (cols.x[i] + dg * cols.y[i], cols.y[i]);
+                    (x, y) = (x + r * libm::cos(a), y + r * libm::sin(a));
+                    // Into the box, however far the strain carried the point.
+                    for _ in 0..4 {
+                        (x, y) = bx.wrap(x, y);
+                    }
+                    assert!(x.abs() <= 0.5 * bx.lx && y.abs() <= 0.5 * bx.ly);
+                    (cols.x[i], cols.y[i]) = (x, y);
+                    turn_by(
+                        &mut cols.ux[i],
+                        &mut cols.uy[i],
+                        turn * (2.0 * next() - 1.0),
+                    );
+                }
+                let view = cols.view();
+                for (a, b) in [(0, M), (0, M - 1), (3, M - 4), (7, 8)] {
+                    let whole = list.largest_deviation2(&view, &bx, dg, a..b);
+                    let mut one: f64 = 0.0;
+                    for i in a..b {
+                        let m = list.largest_deviation2(&view, &bx, dg, i..i + 1);
+                        if m > one {
+                            one = m;
+                        }
+                    }
+                    assert_eq!(
+                        whole.to_bits(),
+                        one.to_bits(),
+                        "deforming {deforming}, trial {trial}, particles {a}..{b}"
+                    );
+                    assert!(whole > 0.0);
+                }
+            }
+        }
     }
 
     #[test]
