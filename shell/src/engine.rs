@@ -227,6 +227,60 @@ pub struct Buffers {
     pub pair_loop: PairLoop,
 }
 
+/// Size of the processor's large pages that [`advise_huge_pages`] asks for (x86_64 and aarch64
+/// Linux with 4 KiB base pages).
+const HUGE_PAGE: usize = 2 << 20;
+
+/// Asks the kernel to back the whole 2 MiB pages inside `v` with transparent huge pages
+/// (`madvise(MADV_HUGEPAGE)`), before anything is written to them. Only a matter of speed: a
+/// large system's step reads tens of megabytes of columns and lists, and with 4 KiB pages the
+/// processor's page-table caches miss (N = 262144 disks: 9% faster with them, README,
+/// Performance). Advice only, so nothing changes where the kernel declines it (transparent huge
+/// pages `never`, or another system); buffers under 2 MiB hold no whole page and are left alone.
+fn advise_huge_pages<T>(v: &mut [T]) {
+    #[cfg(target_os = "linux")]
+    {
+        let start = v.as_mut_ptr() as usize;
+        let end = start + std::mem::size_of_val(v);
+        let (first, last) = (
+            start.div_ceil(HUGE_PAGE) * HUGE_PAGE,
+            end / HUGE_PAGE * HUGE_PAGE,
+        );
+        if last > first {
+            // SAFETY: [first, last) lies inside `v`'s allocation and is page-aligned; the advice
+            // changes how its pages are backed, never their contents.
+            unsafe {
+                libc::madvise(
+                    first as *mut libc::c_void,
+                    last - first,
+                    libc::MADV_HUGEPAGE,
+                );
+            }
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = v;
+}
+
+/// The kernel's transparent huge page mode (`always`, `madvise` or `never`), where it says.
+pub fn huge_page_mode() -> Option<String> {
+    let s = std::fs::read_to_string("/sys/kernel/mm/transparent_hugepage/enabled").ok()?;
+    chosen(&s).map(str::to_string)
+}
+
+/// The bracketed word of a kernel setting's list, as in `always [madvise] never`.
+fn chosen(setting: &str) -> Option<&str> {
+    let word = setting.split_whitespace().find(|w| w.starts_with('['))?;
+    word.strip_prefix('[')?.strip_suffix(']')
+}
+
+/// A zeroed buffer of `len` words whose whole 2 MiB pages are advised as huge pages.
+fn buffer<T: Clone + Default>(len: usize) -> Vec<T> {
+    let mut v = vec![T::default(); len];
+    advise_huge_pages(&mut v);
+    v
+}
+
 /// The reach of the kernel a scene uses, for sizing the lists.
 fn max_reach(scene: &Scene) -> f64 {
     let p = &scene.particles;
@@ -368,7 +422,7 @@ impl Buffers {
         } else {
             layout
         };
-        let mut arena = vec![0.0; layout.arena];
+        let mut arena = buffer::<f64>(layout.arena);
         {
             let cols = ColumnsMut::split(&mut arena, n)?;
             cols.diameter.copy_from_slice(&diameters);
@@ -376,8 +430,8 @@ impl Buffers {
         Ok(Buffers {
             header,
             arena,
-            scratch: vec![0.0; layout.scratch],
-            lists: vec![0; layout.lists],
+            scratch: buffer(layout.scratch),
+            lists: buffer(layout.lists),
             layout,
             threads: Pool::new(Threads(1)),
             isa: Isa::best(),
@@ -563,5 +617,31 @@ pub fn explain(e: &Error, scene: &Scene) -> String {
             )
         }
         _ => e.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn huge_page_advice_keeps_every_word() {
+        // Whole huge pages in the middle, a ragged start and end, a small and an empty buffer.
+        for len in [0, 3, 1000, 3 * HUGE_PAGE / 8 + 5] {
+            let mut v: Vec<f64> = (0..len).map(|k| k as f64 * 0.5).collect();
+            advise_huge_pages(&mut v[len.min(1)..]);
+            assert!(v.iter().enumerate().all(|(k, &w)| w == k as f64 * 0.5));
+        }
+        let b = buffer::<u32>(HUGE_PAGE);
+        assert_eq!(b.len(), HUGE_PAGE);
+        assert!(b.iter().all(|&w| w == 0));
+    }
+
+    #[test]
+    fn the_huge_page_mode_is_the_bracketed_word() {
+        assert_eq!(chosen("always [madvise] never\n"), Some("madvise"));
+        assert_eq!(chosen("[always] madvise never"), Some("always"));
+        assert_eq!(chosen("always madvise never"), None);
+        assert_eq!(chosen(""), None);
     }
 }

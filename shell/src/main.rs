@@ -506,12 +506,13 @@ fn run_bench(a: BenchArgs) -> Result<ExitCode, String> {
     }
     let workloads = standard(&a.sizes, &a.threads, &a.rod_sizes)?;
     println!(
-        "shearsim {} ({}), release build: {}, instruction set: {}, rods' pair loop: {}",
+        "shearsim {} ({}), release build: {}, instruction set: {}, rods' pair loop: {}, transparent huge pages: {}",
         env!("CARGO_PKG_VERSION"),
         env!("SHEARSIM_TARGET"),
         !cfg!(debug_assertions),
         a.isa,
-        a.pair_loop
+        a.pair_loop,
+        shearsim::engine::huge_page_mode().unwrap_or_else(|| "unknown".into())
     );
     let rows = measure_all(
         &workloads,
