@@ -136,6 +136,19 @@ pub fn measure_all(
         for (w, e) in ws.iter().zip(engines.iter_mut()) {
             let err = |x| explain(&x, &w.scene);
             e.steps(warmup).map_err(err)?;
+            // Under `auto` the rods' loops were timed at the start of the warm-up, in the
+            // relaxation from the random placement (or in a slow stretch of a shared machine):
+            // at N = 256 a bench once ran its rods with the branches, 1.4x slower there than
+            // the lanes in the other runs (2026-12-22). They are timed again
+            // here, and the rounds start once the choice is made (the timing takes a few
+            // thousand steps at most; the bound only guards against a tuner that never decides).
+            e.retime_pair_loop();
+            for _ in 0..1000 {
+                if !e.timing_pair_loop() {
+                    break;
+                }
+                e.steps(100).map_err(err)?;
+            }
             // Steps per stretch: from a short probe, enough for `seconds`.
             let t = Instant::now();
             let probe = 200;

@@ -56,6 +56,13 @@ pub trait Engine {
     /// How the steps used the rods' two force loops ([`crate::pairloop`]); `None` for a kernel
     /// with one.
     fn pair_loop(&self) -> Option<LoopUse>;
+    /// Under `--pair-loop auto`, times the rods' two loops again from the next step
+    /// ([`Tuner::retime`]); nothing for a kernel with one loop or a fixed choice.
+    fn retime_pair_loop(&mut self) {}
+    /// Whether that timing is still running.
+    fn timing_pair_loop(&self) -> bool {
+        false
+    }
 }
 
 impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
@@ -209,6 +216,12 @@ impl<K: PairKernel, S: Scheme> Engine for Tuned<'_, K, S> {
     }
     fn pair_loop(&self) -> Option<LoopUse> {
         Some(self.tuner.usage())
+    }
+    fn retime_pair_loop(&mut self) {
+        self.tuner.retime()
+    }
+    fn timing_pair_loop(&self) -> bool {
+        self.tuner.timing_now()
     }
 }
 

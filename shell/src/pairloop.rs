@@ -211,6 +211,20 @@ impl Tuner {
         self.lanes
     }
 
+    /// Under `auto`, times both loops again from the next step, as the retune does after its
+    /// interval (for a caller that knows the configuration has changed: the bench, after the
+    /// warm-up from a random placement). A fixed loop stays.
+    pub fn retime(&mut self) {
+        if matches!(self.asked, PairLoop::Auto(_)) {
+            self.phase = Tuner::timing();
+        }
+    }
+
+    /// Whether `auto` is timing the loops now (its choice not yet made).
+    pub fn timing_now(&self) -> bool {
+        matches!(self.asked, PairLoop::Auto(_)) && matches!(self.phase, Phase::Timing { .. })
+    }
+
     /// How the steps so far used the loops.
     pub fn usage(&self) -> LoopUse {
         LoopUse {
@@ -376,6 +390,38 @@ mod tests {
             assert_eq!(tl < tb, lanes_win, "{u:?}");
             assert_eq!(u.running, if lanes_win { "lanes" } else { "branches" });
         }
+    }
+
+    #[test]
+    fn a_retime_times_the_loops_again_and_can_change_the_choice() {
+        let ns = std::rc::Rc::new(std::cell::Cell::new(0));
+        let mut t = Tuner::new(auto(5, Duration::from_secs(3600)), 1);
+        t.clock = Clock::Fake(ns.clone());
+        let step = |t: &mut Tuner, k: u64, (lanes_ns, branches_ns): (u64, u64)| {
+            t.steps::<()>(k, &mut |lanes, m| {
+                ns.set(ns.get() + m * if lanes { lanes_ns } else { branches_ns });
+                Ok(0)
+            })
+            .unwrap();
+        };
+        assert!(t.timing_now());
+        // The first timing, where the branches are faster (as in a relaxing random start).
+        step(&mut t, 100, (60_000, 20_000));
+        assert!(!t.timing_now() && !t.lanes());
+        t.retime();
+        assert!(t.timing_now());
+        // Six stretches of 5 steps time the loops again; now the lanes are faster.
+        step(&mut t, 29, (20_000, 60_000));
+        assert!(t.timing_now());
+        step(&mut t, 1, (20_000, 60_000));
+        assert!(!t.timing_now() && t.lanes());
+        let u = t.usage();
+        assert_eq!(u.timings, 2, "{u:?}");
+        assert_eq!(u.last_timing, Some((20_000.0, 60_000.0)), "{u:?}");
+        // A fixed loop is never timed.
+        let mut fixed = Tuner::new(PairLoop::Branches, 1);
+        fixed.retime();
+        assert!(!fixed.timing_now() && !fixed.lanes());
     }
 
     #[test]
