@@ -137,7 +137,7 @@ impl LeesEdwards {
 /// -`length` where `below`, zero elsewhere (subtracted: x - (-L) is x + L, x - 0 is x, so each
 /// lane has the scalar form's bits).
 #[inline(always)]
-fn image<L: Lanes>(above: L::Mask, below: L::Mask, length: f64) -> L {
+pub(crate) fn image<L: Lanes>(above: L::Mask, below: L::Mask, length: f64) -> L {
     L::select(
         below,
         L::splat(-length),

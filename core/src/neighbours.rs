@@ -50,7 +50,7 @@ use heapless::Vec as FixedVec;
 
 use crate::error::Error;
 use crate::lanes::{Lanes, F2};
-use crate::lees_edwards::LeesEdwards;
+use crate::lees_edwards::{image, LeesEdwards};
 use crate::parallel::{Executor, RowTask, Task, MAX_WORKERS};
 use crate::spine_distance::{closest_separation, spine_closest_points};
 use crate::state::Columns;
@@ -423,8 +423,7 @@ impl<'a> NeighbourList<'a> {
                 // The affinely advected reference point may sit outside the box: reduce once
                 // more.
                 let (right, left) = (dx.gt(F2::splat(bx.half_lx)), dx.lt(F2::splat(-bx.half_lx)));
-                let lx = F2::select(right, F2::splat(bx.lx), F2::splat(0.0));
-                let dx = dx - F2::select(left, F2::splat(-bx.lx), lx);
+                let dx = dx - image::<F2>(right, left, bx.lx);
                 (dx, dy, at(ux0) + dgl * at(uy0), at(uy0))
             };
             let (ex, ey) = (at(ux) - ax, at(uy) - ay);
