@@ -9,11 +9,13 @@
 #   --install    first install what the cross rows need (Debian packages, rustup targets).
 #                gcc-multilib conflicts with gcc-aarch64-linux-gnu on Debian 12, so the i686
 #                row uses lib32gcc-12-dev and libc6-dev-i386 for gcc -m32 instead.
-#   --host-only  only the host rows (release, release with the step's baseline copy, opt-level 0,
-#                target-cpu=native, soft-float libm)
+#   --host-only  only the host rows (release, release with the step's baseline and AVX2 copies,
+#                opt-level 0, target-cpu=native, soft-float libm)
 #
 # Every row runs the step the way `shearsim run` does by default (--isa auto: its AVX2 copy where
-# the processor has it); the release-baseline row runs the baseline copy (--isa baseline).
+# the processor has it, with the rods' lane loop in AVX-512 where it has that too); the
+# release-baseline row runs the baseline copy (--isa baseline), the release-avx2 row the AVX2
+# copy without AVX-512 (--isa avx2; SKIPPED, saying why, on a processor without AVX2).
 #
 # Exit status 1 if any row that ran differs from the golden hashes, 0 otherwise.
 set -uo pipefail
@@ -85,7 +87,8 @@ fi
 HOST=$(rustc -vV | sed -n 's/^host: //p')
 echo "== host rows ($HOST)"
 build "host release" --release && check "$HOST-release" target/release/shearsim \
-  && CHECK_ARGS="--isa baseline" check "$HOST-release-baseline" target/release/shearsim
+  && CHECK_ARGS="--isa baseline" check "$HOST-release-baseline" target/release/shearsim \
+  && CHECK_ARGS="--isa avx2" check "$HOST-release-avx2" target/release/shearsim
 build "host opt-level 0" --profile dev && check "$HOST-opt0" target/debug/shearsim
 if RUSTFLAGS="-C target-cpu=native" build "host target-cpu=native" --release --target-dir target/cross-native; then
   check "$HOST-cpu-native" target/cross-native/release/shearsim

@@ -357,7 +357,7 @@ fn the_instruction_set_is_checked_named_and_changes_no_bit() {
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success());
     assert!(
-        err.contains("\"sse4\"") && err.contains("auto, avx2, baseline"),
+        err.contains("\"sse4\"") && err.contains("auto, avx512, avx2, baseline"),
         "{err}"
     );
     assert!(!bad_out.exists());
@@ -392,6 +392,16 @@ fn the_instruction_set_is_checked_named_and_changes_no_bit() {
     assert_eq!(avx2.status.success(), best.avx2());
     if !best.avx2() {
         assert!(String::from_utf8_lossy(&avx2.stderr).contains("does not run AVX2"));
+    }
+    // And AVX-512 exactly where the processor has it.
+    let avx512 = shearsim(
+        &["run", "--isa", "avx512", "--quiet"],
+        &scene,
+        &dir.join("avx512"),
+    );
+    assert_eq!(avx512.status.success(), best.avx512());
+    if !best.avx512() {
+        assert!(String::from_utf8_lossy(&avx512.stderr).contains("does not run AVX-512F"));
     }
 }
 

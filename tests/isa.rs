@@ -1,6 +1,7 @@
 //! The step's AVX2 copy (shearsim::isa) gives the bits of its baseline copy: for disks, scalar
 //! rods and rods in lanes, every integrator, simple and pure shear, one and two threads,
-//! observed and unobserved steps, through list rebuilds; and its errors are the baseline's. The
+//! observed and unobserved steps, through list rebuilds; and its errors are the baseline's. So
+//! does the AVX2 copy with the rods' lane loop in AVX-512 (`--isa avx512`). The
 //! disks' AVX2 loop into force pairs (`Layout::with_pair_forces`) gives the bits of the general
 //! loop that runs without them.
 
@@ -32,8 +33,14 @@ fn run(s: &Scene, isa: Isa, threads: usize) -> (u64, u64, Vec<f64>) {
         PairLoop::Lanes
     });
     bufs.set_threads(Threads::new(threads).unwrap());
-    let runs_avx2 = with_engine(s, &mut bufs, Start::Fresh, |e| e.runs_avx2()).unwrap();
-    assert_eq!(runs_avx2, isa.avx2(), "the step runs the copy asked for");
+    let runs = with_engine(s, &mut bufs, Start::Fresh, |e| {
+        (e.runs_avx2(), e.runs_avx512())
+    });
+    assert_eq!(
+        runs.unwrap(),
+        (isa.avx2(), isa.avx512()),
+        "the step runs the copy asked for"
+    );
     run_quarters(s, &mut bufs)
 }
 
@@ -64,12 +71,19 @@ fn the_avx2_step_gives_the_baseline_bits() {
         (2500, 1.0, "simple_shear", "euler"),
         (2500, 0.001, "simple_shear", "heun"),
     ];
-    for (n, alpha, flow, integrator) in cases {
+    same_bits_as_the_baseline(&cases, avx2);
+}
+
+/// Each case (n, alpha, flow, integrator) on one and two threads: the same final state, list
+/// builds and arena with `isa` as with the baseline copy.
+fn same_bits_as_the_baseline(cases: &[(usize, f64, &str, &str)], isa: Isa) {
+    for &(n, alpha, flow, integrator) in cases {
         let s = scene(n, alpha, flow, integrator);
         for threads in [1, 2] {
             let (h0, b0, a0) = run(&s, Isa::Baseline, threads);
-            let (h1, b1, a1) = run(&s, avx2, threads);
-            let what = format!("n {n}, alpha {alpha}, {flow}, {integrator}, {threads} thread(s)");
+            let (h1, b1, a1) = run(&s, isa, threads);
+            let what =
+                format!("{isa}: n {n}, alpha {alpha}, {flow}, {integrator}, {threads} thread(s)");
             assert!(b0 >= 2, "{what}: the list was rebuilt ({b0} builds)");
             assert_eq!(h1, h0, "{what}: the state differs");
             assert_eq!(b1, b0, "{what}: list builds differ");
@@ -79,6 +93,53 @@ fn the_avx2_step_gives_the_baseline_bits() {
             );
         }
     }
+}
+
+/// The AVX2 copy with the rods' lane loop in AVX-512, where the processor has it.
+fn avx512_here() -> Option<Isa> {
+    let best = Isa::best();
+    if !best.avx512() {
+        eprintln!("SKIPPED: this processor does not run AVX-512F and DQ: no eight-lane loop here");
+    }
+    best.avx512().then_some(best)
+}
+
+#[test]
+fn the_avx512_rods_give_the_baseline_bits() {
+    let Some(avx512) = avx512_here() else {
+        return;
+    };
+    // Rods in lanes (the loop that changes) and, as a check that nothing else does, disks and
+    // scalar rods.
+    let cases = [
+        (2500, 1.0, "simple_shear", "euler"),
+        (2500, 0.001, "simple_shear", "heun"),
+        (2500, 0.5, "pure_shear", "rk4"),
+        (2500, 3.0, "simple_shear", "bs23"),
+        (1500, 1.0, "simple_shear", "euler"),
+        (1500, 0.0, "simple_shear", "euler"),
+    ];
+    same_bits_as_the_baseline(&cases, avx512);
+}
+
+#[test]
+fn the_avx512_rods_stop_where_the_baseline_stops() {
+    let Some(avx512) = avx512_here() else {
+        return;
+    };
+    // The overlap limit of the random start, in the rods' lane loop: the same step and pair.
+    let mut s = scene(2500, 1.0, "simple_shear", "euler");
+    s.run.max_overlap = Some(0.05);
+    let message = |isa: Isa| {
+        let mut bufs = Buffers::for_scene(&s).unwrap();
+        bufs.set_isa(isa);
+        bufs.set_pair_loop(PairLoop::Lanes);
+        let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
+        format!("{:?}", r.map(|inner| inner.map(|_| ())))
+    };
+    let base = message(Isa::Baseline);
+    assert!(base.contains("Overlap"), "{base}");
+    assert_eq!(message(avx512), base);
 }
 
 #[test]

@@ -91,7 +91,7 @@ impl<const Q: usize, const B: usize> Blocks<Q, B> {
 
     pub fn new() -> Self {
         assert!(
-            B >= 4 && B % 2 == 0,
+            B >= 4 && B.is_multiple_of(2),
             "block count must be even and at least 4"
         );
         Blocks {

@@ -743,6 +743,12 @@ mod tests {
                 let four = lanes_match_contact::<crate::lanes::F4, _>(k, &cases[..m]);
                 assert_eq!(four, (2 * touching, 2 * apart), "alpha {alpha}");
             }
+            // And in the eight of its AVX-512 lane loop.
+            #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+            if crate::lanes::tests_run_f8() {
+                let eight = lanes_match_contact::<crate::lanes::F8, _>(k, &cases[..m]);
+                assert_eq!(eight, (4 * touching, 4 * apart), "alpha {alpha}");
+            }
         }
     }
 
@@ -766,7 +772,13 @@ mod tests {
         let count = drs.len() * drs.len();
         for (a, b) in (0..count).flat_map(|a| (0..count).map(move |b| (a, b))) {
             let at = |m: usize| drs[(a + m * b) % count % drs.len()];
-            let size = |m: usize| if (a + m) % 2 == 0 { (di, dj) } else { (dj, di) };
+            let size = |m: usize| {
+                if (a + m).is_multiple_of(2) {
+                    (di, dj)
+                } else {
+                    (dj, di)
+                }
+            };
             let (dx, dy) = (L::gather(|m| at(m).0), L::gather(|m| at(m).1));
             let [k, r, dd] =
                 Disk.central_lanes(dx, dy, L::gather(|m| size(m).0), L::gather(|m| size(m).1));

@@ -645,6 +645,96 @@ mod wide {
 #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
 pub(crate) use wide::{F4, M4};
 
+/// Eight lanes (AVX-512F and DQ), made only in the step's AVX-512 pair loops, on a processor
+/// checked for them (the same argument as for [`F4`]).
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+mod wider {
+    use core::arch::x86_64::*;
+
+    #[derive(Clone, Copy)]
+    pub struct F8(__m512d);
+
+    /// A lane mask: bit k for lane k.
+    #[derive(Clone, Copy)]
+    pub struct M8(__mmask8);
+
+    // SAFETY (every block below): F8 exists only in the step's AVX-512 pair loops (the module
+    // doc), the intrinsics need AVX-512F and DQ and access no memory.
+    impl F8 {
+        #[inline(always)]
+        pub fn splat(a: f64) -> F8 {
+            F8(unsafe { _mm512_set1_pd(a) })
+        }
+        #[inline(always)]
+        pub fn gather(f: impl Fn(usize) -> f64) -> F8 {
+            let v = [f(0), f(1), f(2), f(3), f(4), f(5), f(6), f(7)];
+            F8(unsafe { _mm512_set_pd(v[7], v[6], v[5], v[4], v[3], v[2], v[1], v[0]) })
+        }
+        #[inline(always)]
+        pub fn lane(self, k: usize) -> f64 {
+            // SAFETY: both types are 64 bytes of plain data.
+            let v: [f64; 8] = unsafe { core::mem::transmute::<__m512d, [f64; 8]>(self.0) };
+            v[k]
+        }
+        wrap_intrinsics!(F8, M8;
+        arithmetic {
+            plus = _mm512_add_pd, minus = _mm512_sub_pd, times = _mm512_mul_pd,
+            over = _mm512_div_pd
+        };
+        compare {
+            gt = _mm512_cmp_pd_mask::<_CMP_GT_OQ>, lt = _mm512_cmp_pd_mask::<_CMP_LT_OQ>,
+            le = _mm512_cmp_pd_mask::<_CMP_LE_OQ>, ge = _mm512_cmp_pd_mask::<_CMP_GE_OQ>,
+            ne = _mm512_cmp_pd_mask::<_CMP_NEQ_UQ>
+        });
+        #[inline(always)]
+        pub fn sqrt(self) -> F8 {
+            F8(unsafe { _mm512_sqrt_pd(self.0) })
+        }
+        #[inline(always)]
+        pub fn load_pairs(s: &[f64]) -> (F8, F8) {
+            let s = &s[..16];
+            (F8::gather(|k| s[2 * k]), F8::gather(|k| s[2 * k + 1]))
+        }
+        #[inline(always)]
+        pub fn negated(self) -> F8 {
+            F8(unsafe { _mm512_xor_pd(_mm512_set1_pd(-0.0), self.0) })
+        }
+        /// `a` in the lanes where `m` holds, `b` in the others.
+        #[inline(always)]
+        pub fn select(m: M8, a: F8, b: F8) -> F8 {
+            F8(unsafe { _mm512_mask_blend_pd(m.0, b.0, a.0) })
+        }
+        /// `vminpd`: (a < b ? a : b) per lane, NaN and signed zeros included.
+        #[inline(always)]
+        pub fn lesser(a: F8, b: F8) -> F8 {
+            F8(unsafe { _mm512_min_pd(a.0, b.0) })
+        }
+        /// `vmaxpd`: (a > b ? a : b) per lane, NaN and signed zeros included.
+        #[inline(always)]
+        pub fn greater(a: F8, b: F8) -> F8 {
+            F8(unsafe { _mm512_max_pd(a.0, b.0) })
+        }
+    }
+
+    impl M8 {
+        #[inline(always)]
+        pub fn and(self, o: M8) -> M8 {
+            M8(self.0 & o.0)
+        }
+        #[inline(always)]
+        pub fn complement(self) -> M8 {
+            M8(!self.0)
+        }
+        #[inline(always)]
+        pub fn any(self) -> bool {
+            self.0 != 0
+        }
+    }
+}
+
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+pub(crate) use wider::{F8, M8};
+
 macro_rules! binary {
     ($t:ident, $trait:ident, $method:ident, $lane:ident) => {
         impl core::ops::$trait for $t {
@@ -679,12 +769,24 @@ arithmetic!(F2);
 arithmetic!(F4);
 #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
 lanes_from_inherent!(F4, M4, 4);
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+arithmetic!(F8);
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+lanes_from_inherent!(F8, M8, 8);
 
-/// For the tests: runs `f::<F2>()` and, where this processor runs them ([`tests_run_f4`]),
-/// `f::<F4>()`, for a test written over [`Lanes`].
+/// For the tests: runs `f::<F2>()` and, where this processor runs them ([`tests_run_f4`],
+/// [`tests_run_f8`]), `f::<F4>()` and `f::<F8>()`, for a test written over [`Lanes`]; with
+/// `up_to_four`, not F8 (the disks' loop, which only the AVX2 copy runs, in at most four).
 #[cfg(test)]
 macro_rules! in_each_lane_type {
     ($f:ident) => {{
+        crate::lanes::in_each_lane_type!($f, up_to_four);
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if crate::lanes::tests_run_f8() {
+            $f::<crate::lanes::F8>();
+        }
+    }};
+    ($f:ident, up_to_four) => {{
         $f::<crate::lanes::F2>();
         #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
         if crate::lanes::tests_run_f4() {
@@ -703,6 +805,18 @@ pub(crate) fn tests_run_f4() -> bool {
     let yes = std::is_x86_feature_detected!("avx2");
     if !yes {
         std::eprintln!("SKIPPED: F4 needs AVX2, which this processor lacks");
+    }
+    yes
+}
+
+/// For the tests: whether this processor runs [`F8`] (AVX-512F and DQ; its tests are skipped,
+/// and say so, where it does not).
+#[cfg(all(test, target_arch = "x86_64", not(feature = "soft-float")))]
+pub(crate) fn tests_run_f8() -> bool {
+    extern crate std;
+    let yes = std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512dq");
+    if !yes {
+        std::eprintln!("SKIPPED: F8 needs AVX-512F and DQ, which this processor lacks");
     }
     yes
 }
@@ -806,6 +920,14 @@ mod tests {
             0.1,
             f64::INFINITY,
             12.0,
+            -13.5,
+            f64::NEG_INFINITY,
+            1.5e300,
+            -1e-310,
+            17.0,
+            0.0,
+            -19.0,
+            2.0f64.powi(-40),
         ];
         for at in 0..=s.len() - 2 * L::N {
             let (a, b) = L::load_pairs(&s[at..]);
@@ -822,14 +944,22 @@ mod tests {
     }
 
     /// [`F4`] is four times the scalar operation, lane by lane (each lane a different pair of
-    /// operands), as [`F2`] is twice: the AVX2 pair loop's bits.
+    /// operands), as [`F2`] is twice: the AVX2 pair loop's bits; and [`F8`] eight times, the
+    /// AVX-512 rods' loop's.
     #[test]
     #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
-    #[allow(clippy::neg_cmp_op_on_partial_ord)] // the NaN lanes are the point
-    fn four_lanes_are_the_scalar_operations() {
-        if !tests_run_f4() {
-            return;
+    fn four_and_eight_lanes_are_the_scalar_operations() {
+        if tests_run_f4() {
+            scalar_operations_in::<F4>();
         }
+        if tests_run_f8() {
+            scalar_operations_in::<F8>();
+        }
+    }
+
+    #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // the NaN lanes are the point
+    fn scalar_operations_in<L: Lanes>() {
         let vals = [
             2.0,
             0.7,
@@ -848,9 +978,9 @@ mod tests {
                 // Lane k: operands vals[(s + k) % m] and vals[(t + 3 k) % m].
                 let a = |k: usize| vals[(s + k) % m];
                 let b = |k: usize| vals[(t + 3 * k) % m];
-                let (x, y) = (F4::gather(a), F4::gather(b));
-                let same = |v: F4, f: &dyn Fn(f64, f64) -> f64, what: &str| {
-                    for k in 0..4 {
+                let (x, y) = (L::gather(a), L::gather(b));
+                let same = |v: L, f: &dyn Fn(f64, f64) -> f64, what: &str| {
+                    for k in 0..L::N {
                         let want = f(a(k), b(k));
                         assert_eq!(
                             v.lane(k).to_bits(),
@@ -867,8 +997,8 @@ mod tests {
                 same(x / y, &|p, q| p / q, "/");
                 same(x.sqrt(), &|p, _| libm::sqrt(p), "sqrt");
                 same(-x, &|p, _| -p, "neg");
-                same(F4::splat(a(2)), &|_, _| a(2), "splat");
-                let pick = |c: M4| F4::select(c, x, y);
+                same(L::splat(a(2)), &|_, _| a(2), "splat");
+                let pick = |c: L::Mask| L::select(c, x, y);
                 let sel = |c: bool, p: f64, q: f64| if c { p } else { q };
                 same(pick(x.gt(y)), &|p, q| sel(p > q, p, q), ">");
                 same(pick(x.lt(y)), &|p, q| sel(p < q, p, q), "<");
@@ -881,12 +1011,16 @@ mod tests {
                     "!>",
                 );
                 same(pick(x.ge(y).and(x.le(y))), &|p, q| sel(p == q, p, q), "==");
-                same(F4::lesser(x, y), &|p, q| sel(p < q, p, q), "lesser");
-                same(F4::greater(x, y), &|p, q| sel(p > q, p, q), "greater");
+                same(L::lesser(x, y), &|p, q| sel(p < q, p, q), "lesser");
+                same(L::greater(x, y), &|p, q| sel(p > q, p, q), "greater");
                 // any: some lane holds (one lane at a time, all, none).
-                let lanes_gt = (0..4).filter(|&k| a(k) > b(k)).count();
+                let lanes_gt = (0..L::N).filter(|&k| a(k) > b(k)).count();
                 assert_eq!(x.gt(y).any(), lanes_gt > 0, "any of >");
-                assert_eq!(x.ne(x).any(), (0..4).any(|k| a(k).is_nan()), "any of NaN");
+                assert_eq!(
+                    x.ne(x).any(),
+                    (0..L::N).any(|k| a(k).is_nan()),
+                    "any of NaN"
+                );
                 assert!(!x.gt(y).and(x.le(y)).any());
             }
         }

@@ -27,9 +27,9 @@ use glam::DVec2;
 
 use crate::contact::{Contact, LaneTouch, PairKernel, PairLanes, Touch};
 use crate::dynamics::{HostFlow, HostRotation};
-#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
-use crate::lanes::F4;
 use crate::lanes::{LaneMask, Lanes, F2};
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+use crate::lanes::{F4, F8};
 use crate::lees_edwards::LeesEdwards;
 use crate::state::{Columns, ColumnsMut};
 
@@ -54,6 +54,10 @@ pub struct PairLoop<'c, K: PairKernel, const AVX2: bool = false> {
     pub advance: &'c [u8],
     /// Pairs with r below this fraction of d stop the loop.
     pub min_fraction: f64,
+    /// In the AVX2 copy: the lane loop of the rods ([`PairLoop::add_forces`] with
+    /// [`PairKernel::LANES`]) in eight lanes of AVX-512 ([`F8`]) instead of four. Set only by
+    /// `Sim` after `Sim::use_avx512`, whose caller has checked the processor.
+    pub wide: bool,
 }
 
 impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
@@ -396,9 +400,11 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     /// function of its own, so that the scalar loop of the other kernels compiles as it did
     /// without it.
     ///
-    /// In the step's AVX2 copy the pairs are evaluated four at a time ([`F4`]), else two
-    /// ([`F2`]): the same operations lane by lane, so the same bits.
+    /// In the step's AVX2 copy the pairs are evaluated four at a time ([`F4`]), or eight
+    /// ([`F8`], AVX-512) where [`PairLoop::wide`], else two ([`F2`]): the same operations lane
+    /// by lane, so the same bits.
     #[inline(always)]
+    #[allow(unsafe_code)]
     fn for_rows_in_lanes<W: Fn(usize) -> bool, F: FnMut(usize, usize, &Contact)>(
         &self,
         rows: Range<usize>,
@@ -409,9 +415,27 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         if AVX2 {
             // F4 is made here only in a pair loop with `AVX2`, which runs only below
             // `Sim::advance_avx2` (the type's doc).
+            if self.wide {
+                // SAFETY: `wide` is set only on a processor checked for AVX-512F and DQ.
+                return unsafe { self.rows_in_lanes_avx512(rows, want, f) };
+            }
             return self.rows_in_lanes::<F4, W, F>(rows, want, f);
         }
         self.rows_in_lanes::<F2, W, F>(rows, want, f)
+    }
+
+    /// [`PairLoop::for_rows_in_lanes`] in eight lanes, compiled for AVX-512 (F and DQ).
+    #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn rows_in_lanes_avx512<W: Fn(usize) -> bool, F: FnMut(usize, usize, &Contact)>(
+        &self,
+        rows: Range<usize>,
+        want: W,
+        f: F,
+    ) -> Result<(), TooClose> {
+        self.rows_in_lanes::<F8, W, F>(rows, want, f)
     }
 
     /// [`PairLoop::for_rows_in_lanes`] in lanes of type `L`.
@@ -622,11 +646,31 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         m: usize,
         touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if AVX2 && L::N == 8 {
+            // SAFETY: eight lanes are made only in `rows_in_lanes_avx512`, on a processor
+            // checked for AVX-512.
+            return unsafe { self.show_batch_avx512(f, batch, m, touches) };
+        }
         #[cfg(target_arch = "x86_64")]
         if AVX2 {
             // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
             return unsafe { self.show_batch_avx2(f, batch, m, touches) };
         }
+        self.show_batch(f, batch, m, touches)
+    }
+
+    #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn show_batch_avx512<L: Lanes, F: FnMut(usize, usize, &Contact)>(
+        &self,
+        f: &mut F,
+        batch: &[Candidate; BATCH],
+        m: usize,
+        touches: &mut [LaneTouch<L>; BATCH / 2],
+    ) -> Result<(), TooClose> {
         self.show_batch(f, batch, m, touches)
     }
 
@@ -716,7 +760,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
 /// Listed pairs the lane loop gathers before evaluating them ([`PairLoop::add_forces`] in lanes).
 const BATCH: usize = 64;
 // The batch is evaluated in whole chunks of two or four lanes.
-const _: () = assert!(BATCH % 4 == 0);
+const _: () = assert!(BATCH.is_multiple_of(4));
 
 /// The batch's test keeps the pairs within the list's reach times this: the kernel computes its
 /// own reach with other roundings, and the few pairs the margin keeps get zero force there.
@@ -1826,6 +1870,7 @@ mod tests {
             nbrs,
             advance,
             min_fraction: 0.0,
+            wide: false,
         };
         let ranges = [
             0..n,
@@ -1910,6 +1955,7 @@ mod tests {
                     nbrs,
                     advance,
                     min_fraction,
+                    wide: false,
                 };
                 let ([mut fx, mut fy], mut g) = ([[0.0; 2000]; 2], [0.0; 4000]);
                 let scalar = pl.add_forces(
@@ -2005,7 +2051,7 @@ mod tests {
 
     #[test]
     fn the_disks_lanes_add_the_scalar_loop_s_forces() {
-        crate::lanes::in_each_lane_type!(central_forces_in_lanes_of);
+        crate::lanes::in_each_lane_type!(central_forces_in_lanes_of, up_to_four);
     }
 
     /// Eight particles of diameter 1 side by side along x, 0.9 apart (only neighbours touch),
@@ -2059,6 +2105,7 @@ mod tests {
                 nbrs: &nbrs,
                 advance: &advance,
                 min_fraction: 0.0,
+                wide: false,
             };
             stops_if(corrupt, &std::format!("{nbrs:?} {advance:?}"), |fx| {
                 // The serial loop adds into force pairs: their x.
@@ -2079,7 +2126,7 @@ mod tests {
 
     #[test]
     fn a_corrupt_list_stops_the_disks_lanes() {
-        crate::lanes::in_each_lane_type!(a_corrupt_list_stops_the_disks_lanes_of);
+        crate::lanes::in_each_lane_type!(a_corrupt_list_stops_the_disks_lanes_of, up_to_four);
     }
 
     /// The rods' lane loop reads the orientations and diameters of its batch's pairs without
@@ -2108,6 +2155,7 @@ mod tests {
                     nbrs: &nbrs,
                     advance: &advance,
                     min_fraction: 0.0,
+                    wide: false,
                 };
                 stops_if(corrupt, &std::format!("sift {sift}, {nbrs:?}"), |fx| {
                     let _ = pl.rows_in_lanes::<L, _, _>(

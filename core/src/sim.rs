@@ -304,6 +304,8 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     par: Option<&'a dyn Executor>,
     /// The step runs as code compiled for AVX2 ([`Sim::use_avx2`]).
     avx2: bool,
+    /// Its rods' lane loop runs in eight lanes of AVX-512 ([`Sim::use_avx512`]).
+    avx512: bool,
     /// The parallel loop's split of the current list over the workers.
     split: Split,
     _scheme: PhantomData<S>,
@@ -588,6 +590,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             built_in_step: false,
             par: None,
             avx2: false,
+            avx512: false,
             split: Split::default(),
             _scheme: PhantomData,
         })
@@ -737,6 +740,21 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     #[allow(unsafe_code)]
     pub unsafe fn use_avx2(&mut self, on: bool) {
         self.avx2 = on;
+        self.avx512 &= on;
+    }
+
+    /// Runs every step as code compiled for AVX2 ([`Sim::use_avx2`]) whose rods' lane loop
+    /// ([`PairKernel::LANES`]) takes eight pairs at a time in AVX-512 instead of four (the same
+    /// operations on each pair, so the same bits); off, the AVX2 copy stays as it was.
+    ///
+    /// # Safety
+    /// The processor must have AVX2, AVX-512F and AVX-512DQ (`is_x86_feature_detected!` of
+    /// "avx2", "avx512f" and "avx512dq").
+    #[cfg(target_arch = "x86_64")]
+    #[allow(unsafe_code)]
+    pub unsafe fn use_avx512(&mut self, on: bool) {
+        self.avx512 = on;
+        self.avx2 |= on;
     }
 
     /// Whether the kernel has two force loops to choose from (lanes and staged,
@@ -759,6 +777,11 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
     /// Whether the steps run as code compiled for AVX2 ([`Sim::use_avx2`]).
     pub fn runs_avx2(&self) -> bool {
         self.avx2
+    }
+
+    /// Whether the rods' lane loop runs in AVX-512 ([`Sim::use_avx512`]).
+    pub fn runs_avx512(&self) -> bool {
+        self.avx512
     }
 
     /// Splits the force and velocity loops of unobserved evaluations over `exec`'s workers.
@@ -1249,6 +1272,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             nbrs,
             advance: self.list.advance(),
             min_fraction: self.min_distance_fraction,
+            wide: AVX2 && self.avx512,
         };
         // Cut to the pair loop's own n (the length of its x column, which it checks each
         // entry's indices against): the compiler then knows the force columns are as long and
@@ -2211,7 +2235,7 @@ mod tests {
         let check = |n: usize| {
             let s = column_stride(n);
             assert!(
-                s >= n + 8 && s <= n + 32 && s % 8 == 0,
+                s >= n + 8 && s <= n + 32 && s.is_multiple_of(8),
                 "N = {n}: stride {s}"
             );
             for k in 1..MAX_COLUMNS {

@@ -131,7 +131,7 @@ impl Distributions {
         }
         if let Some(c) = self.correlation.as_mut() {
             // The sample's index along the run decides, so that a resumed run picks the same ones.
-            if (h.step / self.sample_every) % self.correlation_every == 0 {
+            if (h.step / self.sample_every).is_multiple_of(self.correlation_every) {
                 c.observe(e.columns().y, h.ly)?;
             }
         }

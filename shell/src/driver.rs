@@ -243,8 +243,8 @@ impl Drive<'_> {
         let stop = loop {
             let k = e.header().step;
             top_sequence = self.sequence();
-            let file_due = self.checkpoint_file.is_some() && k % ck_every == 0;
-            let embed_due = self.sink.is_some() && embed_every > 0 && k % embed_every == 0;
+            let file_due = self.checkpoint_file.is_some() && k.is_multiple_of(ck_every);
+            let embed_due = self.sink.is_some() && embed_every > 0 && k.is_multiple_of(embed_every);
             if file_due || embed_due {
                 let done = TimeSpent::add(&mut spent.checkpoints_seconds, || {
                     let bytes = checkpoint_of(
@@ -268,7 +268,7 @@ impl Drive<'_> {
                     break Stop::Failed(m);
                 }
             }
-            if k % hash_every == 0 || (self.hash_at_end && k == self.until) {
+            if k.is_multiple_of(hash_every) || (self.hash_at_end && k == self.until) {
                 let h = *e.header();
                 let hash = TimeSpent::add(&mut spent.hashes_seconds, || e.state_hash());
                 let message = hash_message(h.step, h.strain, h.time, hash);
@@ -293,7 +293,7 @@ impl Drive<'_> {
                     Err(m) => Stop::Failed(m),
                 };
             }
-            let observed = k % every == 0;
+            let observed = k.is_multiple_of(every);
             let stepped = if observed {
                 TimeSpent::add(&mut spent.observed_seconds, || {
                     match self.distributions.as_mut() {

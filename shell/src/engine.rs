@@ -37,6 +37,8 @@ pub trait Engine {
     fn list_builds(&self) -> u64;
     /// Whether the step runs its AVX2 copy ([`Buffers::set_isa`]).
     fn runs_avx2(&self) -> bool;
+    /// Whether the rods' lane loop runs in AVX-512 (`Sim::use_avx512`).
+    fn runs_avx512(&self) -> bool;
     /// Entries of the neighbour list as last built.
     fn listed_pairs(&self) -> usize;
     /// The neighbour list's bound and exact value of the particles' deviation since its build
@@ -105,6 +107,9 @@ impl<K: PairKernel, S: Scheme> Engine for Sim<'_, K, S> {
     }
     fn runs_avx2(&self) -> bool {
         Sim::runs_avx2(self)
+    }
+    fn runs_avx512(&self) -> bool {
+        Sim::runs_avx512(self)
     }
     fn listed_pairs(&self) -> usize {
         Sim::listed_pairs(self)
@@ -187,6 +192,9 @@ impl<K: PairKernel, S: Scheme> Engine for Tuned<'_, K, S> {
     }
     fn runs_avx2(&self) -> bool {
         self.sim.runs_avx2()
+    }
+    fn runs_avx512(&self) -> bool {
+        self.sim.runs_avx512()
     }
     fn listed_pairs(&self) -> usize {
         self.sim.listed_pairs()
@@ -551,9 +559,13 @@ pub fn with_engine<R>(
             sim.set_parallel(&bufs.threads)?;
         }
         #[cfg(target_arch = "x86_64")]
-        if let Isa::Avx2(_) = bufs.isa {
+        match bufs.isa {
             // SAFETY: an `Isa::Avx2` is made only after the processor was found to have AVX2.
-            unsafe { sim.use_avx2(true) };
+            Isa::Avx2(_) => unsafe { sim.use_avx2(true) },
+            // SAFETY: an `Isa::Avx512` is made only after the processor was found to have
+            // AVX2, AVX-512F and AVX-512DQ.
+            Isa::Avx512(_) => unsafe { sim.use_avx512(true) },
+            Isa::Baseline => {}
         }
         if start == Start::Fresh {
             let seed = sim.header().seed;

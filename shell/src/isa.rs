@@ -1,5 +1,7 @@
 //! The instruction set a run's step is compiled for: the portable baseline of the target, or
-//! on x86_64 a second copy of the step compiled for AVX2, chosen when the processor has it.
+//! on x86_64 a second copy of the step compiled for AVX2, chosen when the processor has it;
+//! with AVX-512 (F and DQ) as well, that copy evaluates the rods' listed pairs eight at a time
+//! in their lane loop instead of four (the rest of the step is the AVX2 copy's).
 //!
 //! Both copies do the same IEEE operations in the same order (Rust never fuses a multiply and
 //! an add by itself, and no copy enables FMA), so they give the same bits; AVX2 only packs more
@@ -16,6 +18,9 @@ pub enum Isa {
     /// x86_64 with AVX2. Only made by [`Isa::choose`] (and [`Isa::best`]), which check the
     /// processor: the engine relies on that to run the AVX2 code.
     Avx2(Detected),
+    /// The AVX2 copy with the rods' lane loop in AVX-512 (x86_64 with AVX2, AVX-512F and
+    /// AVX-512DQ; made only as [`Isa::Avx2`] is).
+    Avx512(Detected),
 }
 
 /// Proof that the processor was checked for AVX2 (private field: made only in this module).
@@ -27,17 +32,19 @@ pub struct Detected(());
 pub enum IsaChoice {
     /// The best the processor has.
     Auto,
+    Avx512,
     Avx2,
     Baseline,
 }
 
 impl IsaChoice {
     /// The allowed values, for error messages and help texts.
-    pub const ALLOWED: &'static str = "auto, avx2, baseline";
+    pub const ALLOWED: &'static str = "auto, avx512, avx2, baseline";
 
     pub fn parse(s: &str) -> Result<IsaChoice, String> {
         match s {
             "auto" => Ok(IsaChoice::Auto),
+            "avx512" => Ok(IsaChoice::Avx512),
             "avx2" => Ok(IsaChoice::Avx2),
             "baseline" => Ok(IsaChoice::Baseline),
             _ => Err(format!(
@@ -51,7 +58,9 @@ impl IsaChoice {
 impl Isa {
     /// The best instruction set this processor runs.
     pub fn best() -> Isa {
-        if avx2_detected() {
+        if avx512_detected() {
+            Isa::Avx512(Detected(()))
+        } else if avx2_detected() {
             Isa::Avx2(Detected(()))
         } else {
             Isa::Baseline
@@ -63,6 +72,13 @@ impl Isa {
         match choice {
             IsaChoice::Auto => Ok(Isa::best()),
             IsaChoice::Baseline => Ok(Isa::Baseline),
+            IsaChoice::Avx512 if avx512_detected() => Ok(Isa::Avx512(Detected(()))),
+            IsaChoice::Avx512 => Err(format!(
+                "--isa avx512: this processor ({}) does not run AVX-512F and AVX-512DQ with \
+                 AVX2; the allowed values here are auto, {}baseline",
+                std::env::consts::ARCH,
+                if avx2_detected() { "avx2 and " } else { "and " }
+            )),
             IsaChoice::Avx2 if avx2_detected() => Ok(Isa::Avx2(Detected(()))),
             IsaChoice::Avx2 => Err(format!(
                 "--isa avx2: this processor ({}) does not run AVX2; the allowed values here are \
@@ -72,9 +88,14 @@ impl Isa {
         }
     }
 
-    /// Whether the step runs the AVX2 copy.
+    /// Whether the step runs the AVX2 copy (also under [`Isa::Avx512`]).
     pub fn avx2(self) -> bool {
-        matches!(self, Isa::Avx2(_))
+        matches!(self, Isa::Avx2(_) | Isa::Avx512(_))
+    }
+
+    /// Whether the rods' lane loop runs in AVX-512.
+    pub fn avx512(self) -> bool {
+        matches!(self, Isa::Avx512(_))
     }
 }
 
@@ -89,6 +110,7 @@ impl fmt::Display for Isa {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Isa::Avx2(_) => f.write_str("avx2"),
+            Isa::Avx512(_) => f.write_str("avx512"),
             Isa::Baseline if cfg!(target_arch = "x86_64") => f.write_str("baseline (sse2)"),
             Isa::Baseline => f.write_str("baseline"),
         }
@@ -105,6 +127,18 @@ fn avx2_detected() -> bool {
     false
 }
 
+#[cfg(target_arch = "x86_64")]
+fn avx512_detected() -> bool {
+    avx2_detected()
+        && std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn avx512_detected() -> bool {
+    false
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -114,9 +148,10 @@ mod tests {
         assert_eq!(IsaChoice::parse("auto"), Ok(IsaChoice::Auto));
         assert_eq!(IsaChoice::parse("avx2"), Ok(IsaChoice::Avx2));
         assert_eq!(IsaChoice::parse("baseline"), Ok(IsaChoice::Baseline));
-        let e = IsaChoice::parse("avx512").unwrap_err();
+        assert_eq!(IsaChoice::parse("avx512"), Ok(IsaChoice::Avx512));
+        let e = IsaChoice::parse("avx-512").unwrap_err();
         assert!(
-            e.contains("\"avx512\"") && e.contains("auto, avx2, baseline"),
+            e.contains("\"avx-512\"") && e.contains("auto, avx512, avx2, baseline"),
             "{e}"
         );
         assert_eq!(Isa::choose(IsaChoice::Baseline), Ok(Isa::Baseline));
@@ -124,8 +159,12 @@ mod tests {
         let best = Isa::best();
         assert_eq!(Isa::choose(IsaChoice::Auto), Ok(best));
         match Isa::choose(IsaChoice::Avx2) {
-            Ok(isa) => assert!(isa.avx2() && best.avx2()),
+            Ok(isa) => assert!(isa.avx2() && !isa.avx512() && best.avx2()),
             Err(e) => assert!(!best.avx2() && e.contains("does not run AVX2"), "{e}"),
+        }
+        match Isa::choose(IsaChoice::Avx512) {
+            Ok(isa) => assert!(isa.avx2() && isa.avx512() && best.avx512()),
+            Err(e) => assert!(!best.avx512() && e.contains("does not run AVX-512F"), "{e}"),
         }
     }
 }

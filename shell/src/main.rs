@@ -131,7 +131,8 @@ struct BenchArgs {
     /// comma separated [default: none].
     #[arg(long, value_delimiter = ',', value_name = "SIZES")]
     rod_sizes: Vec<usize>,
-    /// Instruction set of the step: auto (avx2 where the processor has it), avx2, baseline.
+    /// Instruction set of the step: auto (avx512, else avx2, where the processor has it),
+    /// avx512 (avx2 with the rods' lane loop in AVX-512), avx2, baseline.
     #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
     isa: Isa,
     /// The rods' force loop: auto (times both on the run and runs the faster), lanes,
@@ -220,7 +221,8 @@ enum GoldenCommand {
         /// the check notices the smallest change there is).
         #[arg(long, value_name = "PARTICLE")]
         perturb_ulp: Option<usize>,
-        /// Instruction set of the step: auto (avx2 where the processor has it), avx2, baseline.
+        /// Instruction set of the step: auto (avx512, else avx2, where the processor has it),
+        /// avx512 (avx2 with the rods' lane loop in AVX-512), avx2, baseline.
         #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
         isa: Isa,
         /// The rods' force loop: auto (times both and runs the faster), lanes, branches.
@@ -291,7 +293,8 @@ struct OutputFlags {
     /// Threads of the pair loop, 1 to 16 (for large N; changes speed, never results).
     #[arg(long, value_name = "T", default_value = "1", value_parser = parse_threads)]
     threads: Threads,
-    /// Instruction set of the step: auto (avx2 where the processor has it), avx2, baseline
+    /// Instruction set of the step: auto (avx512, else avx2, where the processor has it),
+    /// avx512 (avx2 with the rods' lane loop in AVX-512), avx2, baseline
     /// (changes speed, never results).
     #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
     isa: Isa,

@@ -147,7 +147,7 @@ fn worker(shared: &Shared, k: usize) {
         let mut spins = 0u32;
         while shared.generation.load(SeqCst) == seen {
             spins = spins.wrapping_add(1);
-            if spins % 64 != 0 {
+            if !spins.is_multiple_of(64) {
                 std::hint::spin_loop();
                 continue;
             }
