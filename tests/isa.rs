@@ -105,12 +105,12 @@ fn avx512_here() -> Option<Isa> {
 }
 
 #[test]
-fn the_avx512_rods_give_the_baseline_bits() {
+fn the_avx512_step_gives_the_baseline_bits() {
     let Some(avx512) = avx512_here() else {
         return;
     };
-    // Rods in lanes (the loop that changes) and, as a check that nothing else does, disks and
-    // scalar rods.
+    // Rods in lanes, the disks' loop and the particle updates eight at a time; and scalar
+    // rods, whose loop is the AVX2 copy's.
     let cases = [
         (2500, 1.0, "simple_shear", "euler"),
         (2500, 0.001, "simple_shear", "heun"),
@@ -118,28 +118,34 @@ fn the_avx512_rods_give_the_baseline_bits() {
         (2500, 3.0, "simple_shear", "bs23"),
         (1500, 1.0, "simple_shear", "euler"),
         (1500, 0.0, "simple_shear", "euler"),
+        (1500, 0.0, "simple_shear", "heun"),
+        (1500, 0.0, "pure_shear", "euler"),
+        (600, 1.0, "simple_shear", "implicit"),
     ];
     same_bits_as_the_baseline(&cases, avx512);
 }
 
 #[test]
-fn the_avx512_rods_stop_where_the_baseline_stops() {
+fn the_avx512_step_stops_where_the_baseline_stops() {
     let Some(avx512) = avx512_here() else {
         return;
     };
-    // The overlap limit of the random start, in the rods' lane loop: the same step and pair.
-    let mut s = scene(2500, 1.0, "simple_shear", "euler");
-    s.run.max_overlap = Some(0.05);
-    let message = |isa: Isa| {
-        let mut bufs = Buffers::for_scene(&s).unwrap();
-        bufs.set_isa(isa);
-        bufs.set_pair_loop(PairLoop::Lanes);
-        let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
-        format!("{:?}", r.map(|inner| inner.map(|_| ())))
-    };
-    let base = message(Isa::Baseline);
-    assert!(base.contains("Overlap"), "{base}");
-    assert_eq!(message(avx512), base);
+    // The overlap limit of the random start, in the rods' lane loop and the disks' loop: the
+    // same step and pair.
+    for alpha in [1.0, 0.0] {
+        let mut s = scene(2500, alpha, "simple_shear", "euler");
+        s.run.max_overlap = Some(0.05);
+        let message = |isa: Isa| {
+            let mut bufs = Buffers::for_scene(&s).unwrap();
+            bufs.set_isa(isa);
+            bufs.set_pair_loop(PairLoop::Lanes);
+            let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
+            format!("{:?}", r.map(|inner| inner.map(|_| ())))
+        };
+        let base = message(Isa::Baseline);
+        assert!(base.contains("Overlap"), "alpha {alpha}: {base}");
+        assert_eq!(message(avx512), base, "alpha {alpha}");
+    }
 }
 
 #[test]

@@ -690,10 +690,19 @@ mod wider {
         pub fn sqrt(self) -> F8 {
             F8(unsafe { _mm512_sqrt_pd(self.0) })
         }
+        /// [`super::Lanes::load_pairs`] in two loads and two two-source permutations.
         #[inline(always)]
         pub fn load_pairs(s: &[f64]) -> (F8, F8) {
             let s = &s[..16];
-            (F8::gather(|k| s[2 * k]), F8::gather(|k| s[2 * k + 1]))
+            let (a, b) = (F8::gather(|m| s[m]).0, F8::gather(|m| s[8 + m]).0);
+            unsafe {
+                let even = _mm512_set_epi64(14, 12, 10, 8, 6, 4, 2, 0);
+                let odd = _mm512_set_epi64(15, 13, 11, 9, 7, 5, 3, 1);
+                (
+                    F8(_mm512_permutex2var_pd(a, even, b)),
+                    F8(_mm512_permutex2var_pd(a, odd, b)),
+                )
+            }
         }
         #[inline(always)]
         pub fn negated(self) -> F8 {
@@ -775,22 +784,18 @@ arithmetic!(F8);
 lanes_from_inherent!(F8, M8, 8);
 
 /// For the tests: runs `f::<F2>()` and, where this processor runs them ([`tests_run_f4`],
-/// [`tests_run_f8`]), `f::<F4>()` and `f::<F8>()`, for a test written over [`Lanes`]; with
-/// `up_to_four`, not F8 (the disks' loop, which only the AVX2 copy runs, in at most four).
+/// [`tests_run_f8`]), `f::<F4>()` and `f::<F8>()`, for a test written over [`Lanes`].
 #[cfg(test)]
 macro_rules! in_each_lane_type {
     ($f:ident) => {{
-        crate::lanes::in_each_lane_type!($f, up_to_four);
-        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
-        if crate::lanes::tests_run_f8() {
-            $f::<crate::lanes::F8>();
-        }
-    }};
-    ($f:ident, up_to_four) => {{
         $f::<crate::lanes::F2>();
         #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
         if crate::lanes::tests_run_f4() {
             $f::<crate::lanes::F4>();
+        }
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if crate::lanes::tests_run_f8() {
+            $f::<crate::lanes::F8>();
         }
     }};
 }

@@ -147,6 +147,12 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     ) -> Option<Result<(), TooClose>> {
         #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
         if Self::CENTRAL_IN_LANES {
+            if self.wide {
+                // SAFETY: `wide` is set only on a processor checked for AVX-512F and DQ.
+                return Some(unsafe {
+                    self.central_forces_avx512::<SERIAL, ROWS, W>(rows, first, want, fx, fy)
+                });
+            }
             // SAFETY: AVX2 pair loops are made only below `Sim::advance_avx2`.
             return Some(unsafe {
                 self.central_forces_avx2::<SERIAL, ROWS, W>(rows, first, want, fx, fy)
@@ -172,6 +178,22 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         self.central_forces_in_lanes::<F4, SERIAL, ROWS, W>(rows, first, want, fx, fy)
     }
 
+    /// [`PairLoop::central`] in eight lanes, compiled for AVX-512 (F and DQ).
+    #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn central_forces_avx512<const SERIAL: bool, const ROWS: bool, W: Fn(usize) -> bool>(
+        &self,
+        rows: Range<usize>,
+        first: usize,
+        want: W,
+        fx: &mut [f64],
+        fy: &mut [f64],
+    ) -> Result<(), TooClose> {
+        self.central_forces_in_lanes::<F8, SERIAL, ROWS, W>(rows, first, want, fx, fy)
+    }
+
     /// [`PairLoop::add_central_forces`] in lanes of type `L`: each group of `L::N` consecutive
     /// entries whose rows follow from their steps (none saturated) in lanes, the others (a
     /// group with a saturated step, the last few entries) one at a time. (Used in the AVX2
@@ -195,7 +217,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         fx: &mut [f64],
         fy: &mut [f64],
     ) -> Result<(), TooClose> {
-        const MAX_LANES: usize = 4;
+        const MAX_LANES: usize = 8;
         let c = &self.cols;
         let n = c.x.len();
         let (x, y, dia) = (&c.x[..n], &c.y[..n], &c.diameter[..n]);
@@ -759,8 +781,8 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
 
 /// Listed pairs the lane loop gathers before evaluating them ([`PairLoop::add_forces`] in lanes).
 const BATCH: usize = 64;
-// The batch is evaluated in whole chunks of two or four lanes.
-const _: () = assert!(BATCH.is_multiple_of(4));
+// The batch is evaluated in whole chunks of two, four or eight lanes.
+const _: () = assert!(BATCH.is_multiple_of(8));
 
 /// The batch's test keeps the pairs within the list's reach times this: the kernel computes its
 /// own reach with other roundings, and the few pairs the margin keeps get zero force there.
@@ -803,6 +825,9 @@ pub struct Velocities<'c> {
     pub sizes: Option<&'c TwoSizes>,
     pub flow: HostFlow,
     pub host: HostRotation,
+    /// In the AVX2 copy: eight particles at a time in AVX-512 instead of four (as
+    /// [`PairLoop::wide`]).
+    pub wide: bool,
 }
 
 /// The mobilities of a system of at most two diameters, by diameter: every diameter is `small`
@@ -881,6 +906,11 @@ impl Velocities<'_> {
     ) -> Fastest {
         #[cfg(target_arch = "x86_64")]
         if AVX2 {
+            #[cfg(not(feature = "soft-float"))]
+            if self.wide {
+                // SAFETY: `wide` is set only on a processor checked for AVX-512F and DQ.
+                return unsafe { self.apply_avx512::<K, false>(first, &mut [], fx, fy, tau) };
+            }
             // SAFETY: AVX2 pair loops (whose callers pass AVX2) are made only below
             // `Sim::advance_avx2`, on a processor checked for it.
             return unsafe { self.apply_avx2::<K, false>(first, &mut [], fx, fy, tau) };
@@ -903,9 +933,28 @@ impl Velocities<'_> {
         vy: &mut [f64],
         w: &mut [f64],
     ) -> Fastest {
+        if self.wide {
+            // SAFETY: `wide` is set only on a processor checked for AVX-512F and DQ.
+            return unsafe { self.apply_avx512::<K, true>(first, pairs, vx, vy, w) };
+        }
         // SAFETY: force pairs are made only by the AVX2 copy of the disks' loop, below
         // `Sim::advance_avx2`, on a processor checked for it.
         unsafe { self.apply_avx2::<K, true>(first, pairs, vx, vy, w) }
+    }
+
+    #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    #[inline(never)]
+    #[allow(unsafe_code)]
+    unsafe fn apply_avx512<K: PairKernel, const PAIRS: bool>(
+        &self,
+        first: usize,
+        pairs: &mut [f64],
+        fx: &mut [f64],
+        fy: &mut [f64],
+        tau: &mut [f64],
+    ) -> Fastest {
+        self.apply::<K, F8, PAIRS>(first, pairs, fx, fy, tau)
     }
 
     #[inline(never)]
@@ -1255,8 +1304,17 @@ pub(crate) fn update_in_lanes<U: LaneUpdate, const AVX2: bool>(
     exec: Option<&dyn Executor>,
     cols: &mut ColumnsMut<'_>,
     update: &U,
+    wide: bool,
 ) {
+    #[cfg(not(all(target_arch = "x86_64", not(feature = "soft-float"))))]
+    let _ = wide;
     for_chunks(exec, cols, &|c| {
+        #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+        if AVX2 && wide {
+            // SAFETY: `wide` is set only on a processor checked for AVX-512F and DQ.
+            #[allow(unsafe_code)]
+            return unsafe { update_avx512(update, c) };
+        }
         #[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
         if AVX2 {
             // SAFETY: with `AVX2` this runs below `Sim::advance_avx2` (above).
@@ -1274,6 +1332,15 @@ pub(crate) fn update_in_lanes<U: LaneUpdate, const AVX2: bool>(
 #[allow(unsafe_code)]
 unsafe fn update_avx2<U: LaneUpdate>(update: &U, c: &mut Chunk<'_>) {
     update.chunk::<F4>(c)
+}
+
+/// [`update_in_lanes`]'s AVX-512 chunk (where `wide`).
+#[cfg(all(target_arch = "x86_64", not(feature = "soft-float")))]
+#[target_feature(enable = "avx2,avx512f,avx512dq")]
+#[inline(never)]
+#[allow(unsafe_code)]
+unsafe fn update_avx512<U: LaneUpdate>(update: &U, c: &mut Chunk<'_>) {
+    update.chunk::<F8>(c)
 }
 
 /// One worker's share of the force loop: its particles' force (then velocity) columns.
@@ -1660,6 +1727,7 @@ mod tests {
                 sizes,
                 flow,
                 host,
+                wide: false,
             };
             // The rods, the disks, and the disks from force pairs (into zeroed columns, which
             // it only writes).
@@ -2051,7 +2119,7 @@ mod tests {
 
     #[test]
     fn the_disks_lanes_add_the_scalar_loop_s_forces() {
-        crate::lanes::in_each_lane_type!(central_forces_in_lanes_of, up_to_four);
+        crate::lanes::in_each_lane_type!(central_forces_in_lanes_of);
     }
 
     /// Eight particles of diameter 1 side by side along x, 0.9 apart (only neighbours touch),
@@ -2126,7 +2194,7 @@ mod tests {
 
     #[test]
     fn a_corrupt_list_stops_the_disks_lanes() {
-        crate::lanes::in_each_lane_type!(a_corrupt_list_stops_the_disks_lanes_of, up_to_four);
+        crate::lanes::in_each_lane_type!(a_corrupt_list_stops_the_disks_lanes_of);
     }
 
     /// The rods' lane loop reads the orientations and diameters of its batch's pairs without

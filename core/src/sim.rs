@@ -345,6 +345,7 @@ macro_rules! velocities {
             sizes: $sim.sizes.as_ref(),
             flow: $sim.flow,
             host: $sim.host,
+            wide: $sim.avx512,
         }
     };
 }
@@ -1175,10 +1176,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
 
     /// What [`Sim::fold_spin`] makes of the rotation bookkeeping, without changing it.
     fn folded_spin(&self) -> FoldedSpin {
-        let spin = self
-            .w
-            .iter()
-            .fold(0.0, |m: f64, &x| if x.abs() > m { x.abs() } else { m });
+        let spin = largest_abs(self.w);
         if self.header.step != self.spin_step {
             let last = if spin > self.stage_spin {
                 spin
@@ -2024,7 +2022,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 shared: shared_factors::<K>(n, || dt * self.w[0]),
                 v: [&*self.vx, &*self.vy, &*self.w],
             };
-            parallel::update_in_lanes::<_, AVX2>(self.par, &mut self.cols, &update);
+            parallel::update_in_lanes::<_, AVX2>(self.par, &mut self.cols, &update, self.avx512);
         } else if S::STAGES == 4 {
             self.rk4_stages::<AVX2>(dt, strain0, dstrain, &bx1)?;
         } else {
@@ -2038,7 +2036,12 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                     start: [&**xs, &**ys],
                     v0: [&**vx0, &**vy0, &**w0],
                 };
-                parallel::update_in_lanes::<_, AVX2>(self.par, &mut self.cols, &predict);
+                parallel::update_in_lanes::<_, AVX2>(
+                    self.par,
+                    &mut self.cols,
+                    &predict,
+                    self.avx512,
+                );
             }
             if let Err(e) = self.evaluate::<_, AVX2>(&bx1, strain1, &mut NoObserver) {
                 self.restore_saved();
@@ -2055,12 +2058,29 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
                 v0: [&**vx0, &**vy0, &**w0],
                 v: [&*self.vx, &*self.vy, &*self.w],
             };
-            parallel::update_in_lanes::<_, AVX2>(self.par, &mut self.cols, &correct);
+            parallel::update_in_lanes::<_, AVX2>(self.par, &mut self.cols, &correct, self.avx512);
         }
         self.advance_clock(dt, &bx1);
         self.add_step_drift();
         Ok(())
     }
+}
+
+/// The largest |x| of `xs` (+0 for none; NaN is never larger). Eight running maxima side by
+/// side, so that the comparisons do not wait for each other (a single running maximum was
+/// 3% of the alpha = 1 step at N = 1024), then the largest of them: the maximum of values
+/// that are all +0 or more, with NaN left out, is one number in whatever order they are met.
+fn largest_abs(xs: &[f64]) -> f64 {
+    let larger = |m: f64, x: f64| if x.abs() > m { x.abs() } else { m };
+    let mut acc = [0.0f64; 8];
+    let mut chunks = xs.chunks_exact(8);
+    for c in &mut chunks {
+        for k in 0..8 {
+            acc[k] = larger(acc[k], c[k]);
+        }
+    }
+    let m = acc.iter().fold(0.0, |m, &x| larger(m, x));
+    chunks.remainder().iter().fold(m, |m, &x| larger(m, x))
 }
 
 /// The rotation factors all n particles share in a stage without torques (disks turn alike,
@@ -2224,7 +2244,41 @@ impl LaneUpdate for HeunCorrect<'_> {
 
 #[cfg(test)]
 mod tests {
-    use super::{column_stride, MAX_COLUMNS};
+    use super::{column_stride, largest_abs, MAX_COLUMNS};
+
+    #[test]
+    fn the_largest_abs_is_the_running_maximum_of_the_absolute_values() {
+        let running = |xs: &[f64]| {
+            xs.iter()
+                .fold(0.0, |m: f64, &x| if x.abs() > m { x.abs() } else { m })
+        };
+        let vals = [
+            0.5,
+            -3.0,
+            f64::NAN,
+            -0.0,
+            2.5,
+            1e-300,
+            -7.25,
+            0.0,
+            3.0,
+            f64::NAN,
+            -1e300,
+            4.0,
+        ];
+        let mut xs = [0.0; 40];
+        for len in 0..=xs.len() {
+            for shift in 0..vals.len() {
+                for (k, x) in xs.iter_mut().enumerate() {
+                    *x = vals[(k * 5 + shift) % vals.len()];
+                }
+                let (a, b) = (largest_abs(&xs[..len]), running(&xs[..len]));
+                assert_eq!(a.to_bits(), b.to_bits(), "len {len}, shift {shift}");
+            }
+        }
+        assert_eq!(largest_abs(&[f64::NAN; 9]).to_bits(), 0.0f64.to_bits());
+        assert_eq!(largest_abs(&[-0.0; 3]).to_bits(), 0.0f64.to_bits());
+    }
 
     #[test]
     fn scratch_columns_never_start_a_multiple_of_4_kib_apart() {
