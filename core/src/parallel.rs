@@ -333,8 +333,30 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                 }
             }
             let (gx, gy) = (dx * k, dy * k);
-            for m in 0..L::N {
-                add(fx, fy, at[m], to[m], gx.lane(m), gy.lane(m));
+            if SERIAL {
+                // The group's j sides first, then its i sides: each particle still gets its
+                // additions in list order. A j is above its own row (the half list), and the
+                // group's rows only grow, so an entry whose j is some row r of the group comes
+                // before every entry of row r: all of a particle's j-side additions in a group
+                // precede its i-side ones. (3% less time for the disks in AVX-512 on the Zen 5
+                // EPYC, none in AVX2.)
+                for m in 0..L::N {
+                    // SAFETY: as in `add` (the group's assert, the pairs 2 n long).
+                    unsafe {
+                        *fx.get_unchecked_mut(2 * to[m]) -= gx.lane(m);
+                        *fx.get_unchecked_mut(2 * to[m] + 1) -= gy.lane(m);
+                    }
+                }
+                for m in 0..L::N {
+                    unsafe {
+                        *fx.get_unchecked_mut(2 * at[m]) += gx.lane(m);
+                        *fx.get_unchecked_mut(2 * at[m] + 1) += gy.lane(m);
+                    }
+                }
+            } else {
+                for m in 0..L::N {
+                    add(fx, fy, at[m], to[m], gx.lane(m), gy.lane(m));
+                }
             }
             i = next;
             e += L::N;
