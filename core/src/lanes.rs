@@ -1,8 +1,9 @@
 //! Two f64 lanes: packed square roots, divisions and products for the loops over particles
 //! (the orientation update: a square root and a division per particle with torques) and over
 //! listed pairs (two pairs per evaluation, comparisons as lane masks and selects instead of
-//! branches); and, in the step's AVX2 copy, four lanes for the pairs ([`F4`], private to the
-//! crate). The pair kernels are written once over [`Lanes`].
+//! branches); and, in the step's AVX2 copy, four lanes ([`F4`], private to the crate), or eight
+//! in its AVX-512 twins ([`F8`], likewise) where the processor has AVX-512F and DQ. The pair
+//! kernels, the velocities and the per-particle updates are written once over [`Lanes`].
 //!
 //! The compiler cannot vectorise a loop that calls `libm::sqrt` (it is inline assembly on x86),
 //! and `f64::sqrt` is not in `core`, so those loops use these two-lane values instead. Every
