@@ -1,7 +1,7 @@
 //! The step's AVX2 copy (shearsim::isa) gives the bits of its baseline copy: for disks, scalar
 //! rods and rods in lanes, every integrator, simple and pure shear, one and two threads,
 //! observed and unobserved steps, through list rebuilds; and its errors are the baseline's. So
-//! does the AVX2 copy with the rods' lane loop in AVX-512 (`--isa avx512`). The
+//! does the AVX2 copy with its lane loops in AVX-512 (`--isa avx512`). The
 //! disks' AVX2 loop into force pairs (`Layout::with_pair_forces`) gives the bits of the general
 //! loop that runs without them.
 
@@ -44,13 +44,18 @@ fn run(s: &Scene, isa: Isa, threads: usize) -> (u64, u64, Vec<f64>) {
     run_quarters(s, &mut bufs)
 }
 
-/// The AVX2 instruction set where the processor has it (otherwise the tests say SKIPPED).
-fn avx2_here() -> Option<Isa> {
+/// The best instruction set where it has `what` (otherwise the tests say SKIPPED, `lacks`).
+fn here(what: fn(Isa) -> bool, lacks: &str) -> Option<Isa> {
     let best = Isa::best();
-    if !best.avx2() {
-        eprintln!("SKIPPED: this processor does not run AVX2: only the baseline copy exists here");
+    if !what(best) {
+        eprintln!("SKIPPED: this processor does not run {lacks}");
     }
-    best.avx2().then_some(best)
+    what(best).then_some(best)
+}
+
+/// The AVX2 instruction set where the processor has it.
+fn avx2_here() -> Option<Isa> {
+    here(Isa::avx2, "AVX2: only the baseline copy exists here")
 }
 
 #[test]
@@ -95,13 +100,31 @@ fn same_bits_as_the_baseline(cases: &[(usize, f64, &str, &str)], isa: Isa) {
     }
 }
 
-/// The AVX2 copy with the rods' lane loop in AVX-512, where the processor has it.
+/// The AVX2 copy with its lane loops in AVX-512, where the processor has it.
 fn avx512_here() -> Option<Isa> {
-    let best = Isa::best();
-    if !best.avx512() {
-        eprintln!("SKIPPED: this processor does not run AVX-512F and DQ: no eight-lane loop here");
+    here(Isa::avx512, "AVX-512F and DQ: no eight-lane loops here")
+}
+
+/// The error of 50 steps from the random start of N particles at `alpha` whose overlap limit
+/// it violates, with `isa` and (for rods) the lane loop or the tuner's choice: the same step
+/// and pair as the baseline copy names.
+fn stops_as_the_baseline(isa: Isa, n: usize, lanes: bool) {
+    for alpha in [1.0, 0.0] {
+        let mut s = scene(n, alpha, "simple_shear", "euler");
+        s.run.max_overlap = Some(0.05);
+        let message = |isa: Isa| {
+            let mut bufs = Buffers::for_scene(&s).unwrap();
+            bufs.set_isa(isa);
+            if lanes {
+                bufs.set_pair_loop(PairLoop::Lanes);
+            }
+            let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
+            format!("{:?}", r.map(|inner| inner.map(|_| ())))
+        };
+        let base = message(Isa::Baseline);
+        assert!(base.contains("Overlap"), "alpha {alpha}: {base}");
+        assert_eq!(message(isa), base, "{isa}, alpha {alpha}");
     }
-    best.avx512().then_some(best)
 }
 
 #[test]
@@ -130,22 +153,8 @@ fn the_avx512_step_stops_where_the_baseline_stops() {
     let Some(avx512) = avx512_here() else {
         return;
     };
-    // The overlap limit of the random start, in the rods' lane loop and the disks' loop: the
-    // same step and pair.
-    for alpha in [1.0, 0.0] {
-        let mut s = scene(2500, alpha, "simple_shear", "euler");
-        s.run.max_overlap = Some(0.05);
-        let message = |isa: Isa| {
-            let mut bufs = Buffers::for_scene(&s).unwrap();
-            bufs.set_isa(isa);
-            bufs.set_pair_loop(PairLoop::Lanes);
-            let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
-            format!("{:?}", r.map(|inner| inner.map(|_| ())))
-        };
-        let base = message(Isa::Baseline);
-        assert!(base.contains("Overlap"), "alpha {alpha}: {base}");
-        assert_eq!(message(avx512), base, "alpha {alpha}");
-    }
+    // In the rods' lane loop and the disks' loop.
+    stops_as_the_baseline(avx512, 2500, true);
 }
 
 #[test]
@@ -153,21 +162,8 @@ fn the_avx2_step_stops_where_the_baseline_stops() {
     let Some(avx2) = avx2_here() else {
         return;
     };
-    // An overlap limit the random start violates: the same step and pair are named, for rods
-    // and for the disks (whose AVX2 loop adds into force pairs).
-    for alpha in [1.0, 0.0] {
-        let mut s = scene(1500, alpha, "simple_shear", "euler");
-        s.run.max_overlap = Some(0.05);
-        let message = |isa: Isa| {
-            let mut bufs = Buffers::for_scene(&s).unwrap();
-            bufs.set_isa(isa);
-            let r = with_engine(&s, &mut bufs, Start::Fresh, |e| e.steps(50));
-            format!("{:?}", r.map(|inner| inner.map(|_| ())))
-        };
-        let base = message(Isa::Baseline);
-        assert!(base.contains("Overlap"), "alpha {alpha}: {base}");
-        assert_eq!(message(avx2), base, "alpha {alpha}");
-    }
+    // For rods and for the disks (whose AVX2 loop adds into force pairs).
+    stops_as_the_baseline(avx2, 1500, false);
 }
 
 /// The state hash every 100 steps of 500 of 1000 disks from the random start, with or without

@@ -54,9 +54,10 @@ pub struct PairLoop<'c, K: PairKernel, const AVX2: bool = false> {
     pub advance: &'c [u8],
     /// Pairs with r below this fraction of d stop the loop.
     pub min_fraction: f64,
-    /// In the AVX2 copy: the lane loop of the rods ([`PairLoop::add_forces`] with
-    /// [`PairKernel::LANES`]) in eight lanes of AVX-512 ([`F8`]) instead of four. Set only by
-    /// `Sim` after `Sim::use_avx512`, whose caller has checked the processor.
+    /// In the AVX2 copy: the lane loops (the rods' [`PairLoop::add_forces`] with
+    /// [`PairKernel::LANES`], the disks' [`PairLoop::add_central_forces`]) in eight lanes of
+    /// AVX-512 ([`F8`]) instead of four. Set only by `Sim` after `Sim::use_avx512`, whose
+    /// caller has checked the processor.
     pub wide: bool,
 }
 
@@ -230,26 +231,35 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         };
         let wanted = |j: usize| SERIAL || want(j);
         // Every caller has checked i, j < n: the entry alone its own, a group the group's.
-        let add = |fx: &mut [f64], fy: &mut [f64], i: usize, j: usize, px: f64, py: f64| {
+        // +F to the row's particle i, and -F to j.
+        let add_i = |fx: &mut [f64], fy: &mut [f64], i: usize, px: f64, py: f64| {
             if SERIAL {
-                // SAFETY: i, j < n (above), and the serial pairs are 2 n long (cut above). The
-                // compiler joins each particle's two adds into one of two words.
+                // SAFETY: i < n (above), and the serial pairs are 2 n long (cut above). The
+                // compiler joins the particle's two adds into one of two words.
                 unsafe {
                     *fx.get_unchecked_mut(2 * i) += px;
                     *fx.get_unchecked_mut(2 * i + 1) += py;
-                    *fx.get_unchecked_mut(2 * j) -= px;
-                    *fx.get_unchecked_mut(2 * j + 1) -= py;
                 }
-                return;
-            }
-            if ROWS {
+            } else if ROWS {
                 fx[i - first] += px;
                 fy[i - first] += py;
             }
-            if wanted(j) {
+        };
+        let add_j = |fx: &mut [f64], fy: &mut [f64], j: usize, px: f64, py: f64| {
+            if SERIAL {
+                // SAFETY: as for `add_i`.
+                unsafe {
+                    *fx.get_unchecked_mut(2 * j) -= px;
+                    *fx.get_unchecked_mut(2 * j + 1) -= py;
+                }
+            } else if wanted(j) {
                 fx[j - first] -= px;
                 fy[j - first] -= py;
             }
+        };
+        let add = |fx: &mut [f64], fy: &mut [f64], i: usize, j: usize, px: f64, py: f64| {
+            add_i(fx, fy, i, px, py);
+            add_j(fx, fy, j, px, py);
         };
         // Only the pairs whose forces are added stop the loop.
         let checked = |j: usize| ROWS || wanted(j);
@@ -341,17 +351,10 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
                 // precede its i-side ones. (3% less time for the disks in AVX-512 on the Zen 5
                 // EPYC, none in AVX2.)
                 for m in 0..L::N {
-                    // SAFETY: as in `add` (the group's assert, the pairs 2 n long).
-                    unsafe {
-                        *fx.get_unchecked_mut(2 * to[m]) -= gx.lane(m);
-                        *fx.get_unchecked_mut(2 * to[m] + 1) -= gy.lane(m);
-                    }
+                    add_j(fx, fy, to[m], gx.lane(m), gy.lane(m));
                 }
                 for m in 0..L::N {
-                    unsafe {
-                        *fx.get_unchecked_mut(2 * at[m]) += gx.lane(m);
-                        *fx.get_unchecked_mut(2 * at[m] + 1) += gy.lane(m);
-                    }
+                    add_i(fx, fy, at[m], gx.lane(m), gy.lane(m));
                 }
             } else {
                 for m in 0..L::N {

@@ -304,7 +304,7 @@ pub struct Sim<'a, K: PairKernel, S: Scheme> {
     par: Option<&'a dyn Executor>,
     /// The step runs as code compiled for AVX2 ([`Sim::use_avx2`]).
     avx2: bool,
-    /// Its rods' lane loop runs in eight lanes of AVX-512 ([`Sim::use_avx512`]).
+    /// Its lane loops run in eight lanes of AVX-512 ([`Sim::use_avx512`]).
     avx512: bool,
     /// The parallel loop's split of the current list over the workers.
     split: Split,
@@ -744,9 +744,10 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.avx512 &= on;
     }
 
-    /// Runs every step as code compiled for AVX2 ([`Sim::use_avx2`]) whose rods' lane loop
-    /// ([`PairKernel::LANES`]) takes eight pairs at a time in AVX-512 instead of four (the same
-    /// operations on each pair, so the same bits); off, the AVX2 copy stays as it was.
+    /// Runs every step as code compiled for AVX2 ([`Sim::use_avx2`]) whose lane loops (the rods'
+    /// pairs, the disks' list entries, the velocities and the per-particle updates) take eight
+    /// at a time in AVX-512 instead of four (the same operations on each, so the same bits);
+    /// off, the AVX2 copy stays as it was.
     ///
     /// # Safety
     /// The processor must have AVX2, AVX-512F and AVX-512DQ (`is_x86_feature_detected!` of
@@ -780,7 +781,7 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
         self.avx2
     }
 
-    /// Whether the rods' lane loop runs in AVX-512 ([`Sim::use_avx512`]).
+    /// Whether the lane loops run in AVX-512 ([`Sim::use_avx512`]).
     pub fn runs_avx512(&self) -> bool {
         self.avx512
     }

@@ -37,7 +37,7 @@ pub trait Engine {
     fn list_builds(&self) -> u64;
     /// Whether the step runs its AVX2 copy ([`Buffers::set_isa`]).
     fn runs_avx2(&self) -> bool;
-    /// Whether the rods' lane loop runs in AVX-512 (`Sim::use_avx512`).
+    /// Whether the step's lane loops run in AVX-512 (`Sim::use_avx512`).
     fn runs_avx512(&self) -> bool;
     /// Entries of the neighbour list as last built.
     fn listed_pairs(&self) -> usize;

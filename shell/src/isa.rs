@@ -1,7 +1,8 @@
 //! The instruction set a run's step is compiled for: the portable baseline of the target, or
 //! on x86_64 a second copy of the step compiled for AVX2, chosen when the processor has it;
-//! with AVX-512 (F and DQ) as well, that copy evaluates the rods' listed pairs eight at a time
-//! in their lane loop instead of four (the rest of the step is the AVX2 copy's).
+//! with AVX-512 (F and DQ) as well, that copy's lane loops (the rods' listed pairs, the disks'
+//! list entries, the velocities and the per-particle updates) take eight at a time instead of
+//! four (the rest of the step is the AVX2 copy's).
 //!
 //! Both copies do the same IEEE operations in the same order (Rust never fuses a multiply and
 //! an add by itself, and no copy enables FMA), so they give the same bits; AVX2 only packs more
@@ -18,7 +19,7 @@ pub enum Isa {
     /// x86_64 with AVX2. Only made by [`Isa::choose`] (and [`Isa::best`]), which check the
     /// processor: the engine relies on that to run the AVX2 code.
     Avx2(Detected),
-    /// The AVX2 copy with the rods' lane loop in AVX-512 (x86_64 with AVX2, AVX-512F and
+    /// The AVX2 copy with its lane loops in AVX-512 (x86_64 with AVX2, AVX-512F and
     /// AVX-512DQ; made only as [`Isa::Avx2`] is).
     Avx512(Detected),
 }
@@ -93,7 +94,7 @@ impl Isa {
         matches!(self, Isa::Avx2(_) | Isa::Avx512(_))
     }
 
-    /// Whether the rods' lane loop runs in AVX-512.
+    /// Whether the step's lane loops run in AVX-512.
     pub fn avx512(self) -> bool {
         matches!(self, Isa::Avx512(_))
     }

@@ -132,7 +132,7 @@ struct BenchArgs {
     #[arg(long, value_delimiter = ',', value_name = "SIZES")]
     rod_sizes: Vec<usize>,
     /// Instruction set of the step: auto (avx512, else avx2, where the processor has it),
-    /// avx512 (avx2 with the rods' lane loop in AVX-512), avx2, baseline.
+    /// avx512 (avx2 with its lane loops in AVX-512), avx2, baseline.
     #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
     isa: Isa,
     /// The rods' force loop: auto (times both on the run and runs the faster), lanes,
@@ -222,7 +222,7 @@ enum GoldenCommand {
         #[arg(long, value_name = "PARTICLE")]
         perturb_ulp: Option<usize>,
         /// Instruction set of the step: auto (avx512, else avx2, where the processor has it),
-        /// avx512 (avx2 with the rods' lane loop in AVX-512), avx2, baseline.
+        /// avx512 (avx2 with its lane loops in AVX-512), avx2, baseline.
         #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
         isa: Isa,
         /// The rods' force loop: auto (times both and runs the faster), lanes, branches.
@@ -294,7 +294,7 @@ struct OutputFlags {
     #[arg(long, value_name = "T", default_value = "1", value_parser = parse_threads)]
     threads: Threads,
     /// Instruction set of the step: auto (avx512, else avx2, where the processor has it),
-    /// avx512 (avx2 with the rods' lane loop in AVX-512), avx2, baseline
+    /// avx512 (avx2 with its lane loops in AVX-512), avx2, baseline
     /// (changes speed, never results).
     #[arg(long, value_name = "ISA", default_value = "auto", value_parser = parse_isa)]
     isa: Isa,
