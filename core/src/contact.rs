@@ -146,6 +146,23 @@ impl<L: Lanes> LaneContacts<L> {
         self.r.lt(L::splat(fraction) * self.d)
     }
 
+    /// The lanes written out once, to be read pair by pair ([`SpilledContacts::get`]): a
+    /// lane read from a register with an index the compiler does not know is a store of the
+    /// whole register and a load, and it wrote each register again for every pair.
+    #[inline(always)]
+    pub fn spill(&self) -> SpilledContacts {
+        let mut s = SpilledContacts::default();
+        self.fx.store(&mut s.fx);
+        self.fy.store(&mut s.fy);
+        self.torque_i.store(&mut s.torque_i);
+        self.torque_j.store(&mut s.torque_j);
+        self.r.store(&mut s.r);
+        self.d.store(&mut s.d);
+        self.ax.store(&mut s.ax);
+        self.ay.store(&mut s.ay);
+        s
+    }
+
     /// The contact of lane `k` (below [`Lanes::N`]).
     #[inline(always)]
     pub fn get(&self, k: usize) -> Contact {
@@ -156,6 +173,34 @@ impl<L: Lanes> LaneContacts<L> {
             r: self.r.lane(k),
             d: self.d.lane(k),
             arm_i: DVec2::new(self.ax.lane(k), self.ay.lane(k)),
+        }
+    }
+}
+
+/// [`LaneContacts`] in memory, lane k at index k (up to eight lanes).
+#[derive(Clone, Copy, Default)]
+pub struct SpilledContacts {
+    fx: [f64; 8],
+    fy: [f64; 8],
+    torque_i: [f64; 8],
+    torque_j: [f64; 8],
+    r: [f64; 8],
+    d: [f64; 8],
+    ax: [f64; 8],
+    ay: [f64; 8],
+}
+
+impl SpilledContacts {
+    /// The contact of lane `k`.
+    #[inline(always)]
+    pub fn get(&self, k: usize) -> Contact {
+        Contact {
+            force: DVec2::new(self.fx[k], self.fy[k]),
+            torque_i: self.torque_i[k],
+            torque_j: self.torque_j[k],
+            r: self.r[k],
+            d: self.d[k],
+            arm_i: DVec2::new(self.ax[k], self.ay[k]),
         }
     }
 }
@@ -639,7 +684,8 @@ mod tests {
     /// Checks the lane evaluation in `L` ([`PairKernel::touch_lanes`], [`LaneTouch::contacts`])
     /// against [`PairKernel::contact`] on every case, each in every lane (beside the next
     /// cases): the same bits where `contact` gives a contact, zero force and torques with
-    /// r >= d where it does not. Returns (touching, apart).
+    /// r >= d where it does not, and the same bits again from [`LaneContacts::spill`].
+    /// Returns (touching, apart).
     fn lanes_match_contact<L: Lanes, K: PairKernel>(k: K, cases: &[Case]) -> (usize, usize) {
         let (mut touching, mut apart) = (0, 0);
         for m in 0..cases.len() {
@@ -656,7 +702,8 @@ mod tests {
                     di: L::gather(|q| at(q).3),
                     dj: L::gather(|q| at(q).4),
                 };
-                let got = k.touch_lanes(&lanes).contacts().get(lane);
+                let all = k.touch_lanes(&lanes).contacts();
+                let got = all.get(lane);
                 let (dr, ui, uj, di, dj) = cases[m];
                 let bits = |c: &Contact| {
                     [
@@ -665,6 +712,12 @@ mod tests {
                     ]
                     .map(f64::to_bits)
                 };
+                // Written out, each lane reads back as it was in the registers.
+                assert_eq!(
+                    bits(&all.spill().get(lane)),
+                    bits(&got),
+                    "case {m}, lane {lane}"
+                );
                 match k.contact(dr, ui, uj, di, dj) {
                     Some(c) => {
                         touching += 1;

@@ -496,21 +496,13 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         let c = &self.cols;
         let n = c.x.len();
         let (x, y, dia) = (&c.x[..n], &c.y[..n], &c.diameter[..n]);
-        let candidate = |i: usize, j: usize| {
-            let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
-            Candidate {
-                i: i as u32,
-                j: j as u32,
-                dx,
-                dy,
-            }
-        };
-        let mut batch = [Candidate::default(); BATCH];
+        let mut batch = Batch::default();
         let mut touches = [LaneTouch::<L>::apart(); BATCH / 2];
         let mut m = 0;
         let Some(per_sum) = self.kernel.sifts() else {
             self.walk_entries(rows, |i, j| {
-                batch[m] = candidate(i, j);
+                let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
+                batch.put(m, i, j, dx, dy);
                 m += want(j) as usize;
                 if m == BATCH {
                     self.batch_in_lanes(&mut f, &batch, BATCH, &mut touches)?;
@@ -524,11 +516,11 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
         // its roundings, which the margin covers.
         let per_sum = per_sum * REACH_MARGIN;
         self.walk_entries(rows, |i, j| {
-            let b = candidate(i, j);
+            let (dx, dy) = self.bx.separation(x[i], y[i], x[j], y[j]);
             let reach = per_sum * (dia[i] + dia[j]);
             // `>=` and not `<`: a NaN separation is not far and stays in (the kernel reports it).
-            let far = b.dx * b.dx + b.dy * b.dy >= reach * reach;
-            batch[m] = b;
+            let far = dx * dx + dy * dy >= reach * reach;
+            batch.put(m, i, j, dx, dy);
             m += (!far & want(j)) as usize;
             if m == BATCH {
                 self.batch_in_lanes(&mut f, &batch, BATCH, &mut touches)?;
@@ -689,7 +681,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     fn batch_in_lanes<L: Lanes, F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
-        batch: &[Candidate; BATCH],
+        batch: &Batch,
         m: usize,
         touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
@@ -714,7 +706,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     unsafe fn show_batch_avx512<L: Lanes, F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
-        batch: &[Candidate; BATCH],
+        batch: &Batch,
         m: usize,
         touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
@@ -728,7 +720,7 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     unsafe fn show_batch_avx2<L: Lanes, F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
-        batch: &[Candidate; BATCH],
+        batch: &Batch,
         m: usize,
         touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
@@ -742,64 +734,73 @@ impl<K: PairKernel, const AVX2: bool> PairLoop<'_, K, AVX2> {
     /// little more than one pair's chain of division, clamps, square root and division at a
     /// time; split, a pass's pairs are short and do not wait for each other (alpha = 0.001 in
     /// lanes 8-13% faster, alpha = 1 5-8%, on the AMD EPYC 7001: README, Performance).
+    ///
+    /// The second pass writes each chunk's contacts out once
+    /// ([`crate::contact::LaneContacts::spill`]) and reads them pair by pair from there:
+    /// reading the lanes of the registers by the pair's index, the compiler wrote every
+    /// register to the stack again for each pair once the batch was by columns (alpha = 1 27%
+    /// slower than with the batch by pairs; written out once, 4% faster, where with the batch
+    /// by pairs the same writing out was 3% slower: on the Zen 5 EPYC in AVX-512, README,
+    /// Performance).
     #[inline(always)]
     fn show_batch<L: Lanes, F: FnMut(usize, usize, &Contact)>(
         &self,
         f: &mut F,
-        batch: &[Candidate; BATCH],
+        batch: &Batch,
         m: usize,
         touches: &mut [LaneTouch<L>; BATCH / 2],
     ) -> Result<(), TooClose> {
         // Whole chunks of N: the lanes past the m-th pair hold earlier entries of the array
         // (or its initial pairs (0, 0)), evaluated and not shown.
         let whole = m.div_ceil(L::N) * L::N;
-        for (some, t) in batch[..whole].chunks_exact(L::N).zip(touches.iter_mut()) {
-            *t = self.kernel.touch_lanes(&self.lanes(some));
+        for (k0, t) in (0..whole).step_by(L::N).zip(touches.iter_mut()) {
+            *t = self.kernel.touch_lanes(&self.lanes(batch, k0));
         }
-        for (some, t) in batch[..m].chunks(L::N).zip(touches.iter()) {
-            let c = t.contacts();
+        let pairs = batch.i[..m].chunks(L::N).zip(batch.j[..m].chunks(L::N));
+        for ((is, js), t) in pairs.zip(touches.iter()) {
+            let lanes = t.contacts();
+            let c = lanes.spill();
             // One test of the lanes against the overlap limit, then each pair alone only when
             // one of the lanes is (maybe one past the pairs shown): the first such pair stops
             // the loop, before any of the chunk's pairs is shown (as the disks' loop does).
-            if c.closer_than(self.min_fraction).any() {
-                for (k, p) in some.iter().enumerate() {
+            if lanes.closer_than(self.min_fraction).any() {
+                for (k, (&i, &j)) in is.iter().zip(js).enumerate() {
                     let c = c.get(k);
                     if c.r < self.min_fraction * c.d {
-                        return Err((p.i as usize, p.j as usize, c.overlap()));
+                        return Err((i as usize, j as usize, c.overlap()));
                     }
                 }
             }
-            for (k, p) in some.iter().enumerate() {
-                f(p.i as usize, p.j as usize, &c.get(k));
+            for (k, (&i, &j)) in is.iter().zip(js).enumerate() {
+                f(i as usize, j as usize, &c.get(k));
             }
         }
         Ok(())
     }
 
-    /// The pairs `some` ([`Lanes::N`] of them) in lanes: their separations, orientations and
-    /// diameters.
+    /// The batch's pairs `k0..k0 + N` ([`Lanes::N`]) in lanes: their separations (one load
+    /// each), orientations and diameters (gathered by index, one load per lane: the gather
+    /// instruction of AVX-512 made the rods 13-16% slower on the Zen 5 EPYC).
     #[inline(always)]
     #[allow(unsafe_code)]
-    fn lanes<L: Lanes>(&self, some: &[Candidate]) -> PairLanes<L> {
+    fn lanes<L: Lanes>(&self, b: &Batch, k0: usize) -> PairLanes<L> {
         let c = &self.cols;
         let n = c.x.len();
         let (ux, uy, dia) = (&c.ux[..n], &c.uy[..n], &c.diameter[..n]);
-        let some = &some[..L::N];
-        let at = |k: usize| &some[k];
-        // SAFETY: a candidate's i and j are below n ([`Candidate`]; the test
+        let (bi, bj) = (&b.i[k0..k0 + L::N], &b.j[k0..k0 + L::N]);
+        // SAFETY: a batch's i and j are below n ([`Batch`]; the test
         // `a_corrupt_list_stops_the_rods_lanes` checks that a bad list stops before this).
-        let column = |c: &[f64], of: fn(&Candidate) -> u32| {
-            L::gather(|k| unsafe { *c.get_unchecked(of(at(k)) as usize) })
-        };
+        let column =
+            |c: &[f64], at: &[u32]| L::gather(|k| unsafe { *c.get_unchecked(at[k] as usize) });
         PairLanes {
-            dx: L::gather(|k| at(k).dx),
-            dy: L::gather(|k| at(k).dy),
-            uix: column(ux, |p| p.i),
-            uiy: column(uy, |p| p.i),
-            ujx: column(ux, |p| p.j),
-            ujy: column(uy, |p| p.j),
-            di: column(dia, |p| p.i),
-            dj: column(dia, |p| p.j),
+            dx: L::load(&b.dx[k0..]),
+            dy: L::load(&b.dy[k0..]),
+            uix: column(ux, bi),
+            uiy: column(uy, bi),
+            ujx: column(ux, bj),
+            ujy: column(uy, bj),
+            di: column(dia, bi),
+            dj: column(dia, bj),
         }
     }
 }
@@ -825,16 +826,38 @@ struct Staged {
     touch: Touch,
 }
 
-/// A listed pair in the lane loop's batch: the particles and the minimum-image vector i to j.
-/// Made only from two particles of the loop's columns (their positions read, checked) or as
-/// the default pair (0, 0), so i and j are below their length, which [`PairLoop::lanes`]
-/// relies on.
-#[derive(Clone, Copy, Default)]
-struct Candidate {
-    i: u32,
-    j: u32,
-    dx: f64,
-    dy: f64,
+/// Listed pairs in the lane loop's batch, by columns: the particles and the minimum-image
+/// vector i to j (by columns, the separations are loaded into lanes without a shuffle).
+/// Written only from two particles of the loop's columns (their positions read,
+/// checked) or left as the default pair (0, 0), so every i and j is below their length, which
+/// [`PairLoop::lanes`] relies on.
+struct Batch {
+    i: [u32; BATCH],
+    j: [u32; BATCH],
+    dx: [f64; BATCH],
+    dy: [f64; BATCH],
+}
+
+impl Default for Batch {
+    fn default() -> Batch {
+        Batch {
+            i: [0; BATCH],
+            j: [0; BATCH],
+            dx: [0.0; BATCH],
+            dy: [0.0; BATCH],
+        }
+    }
+}
+
+impl Batch {
+    /// Writes pair `m` (below [`BATCH`]).
+    #[inline(always)]
+    fn put(&mut self, m: usize, i: usize, j: usize, dx: f64, dy: f64) {
+        self.i[m] = i as u32;
+        self.j[m] = j as u32;
+        self.dx[m] = dx;
+        self.dy[m] = dy;
+    }
 }
 
 /// What the velocity loop reads: V = host flow + mobility times the elastic force (and the
@@ -2224,7 +2247,7 @@ mod tests {
 
     /// The rods' lane loop reads the orientations and diameters of its batch's pairs without
     /// index checks, as every pair in the batch was made from checked reads of its positions
-    /// ([`Candidate`]): a list entry beyond the particles must stop the loop with a panic before
+    /// ([`Batch`]): a list entry beyond the particles must stop the loop with a panic before
     /// it reaches the batch, with and without the sift, and a good list gives the touching pair's
     /// force.
     fn a_corrupt_list_stops_the_rods_lanes_of<L: Lanes>() {
