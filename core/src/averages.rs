@@ -287,14 +287,14 @@ pub struct Summary {
     /// The largest lag-1 autocorrelation of the block means of S2, p and sigma: above about
     /// 2 / sqrt(blocks) the blocks are shorter than the correlation time and errors underestimate.
     pub block_correlation: f64,
-    /// Largest eigenvalue of the run-averaged ordering tensor, |(<c>, <s>)|.
+    /// Largest eigenvalue of the run-averaged ordering tensor, `|(<c>, <s>)|`.
     pub s2_tensor: Estimate,
-    /// Director of the run-averaged ordering tensor, atan2(<s>, <c>)/2.
+    /// Director of the run-averaged ordering tensor, `atan2(<s>, <c>)/2`.
     pub th2_tensor: Estimate,
     /// Average of the instantaneous S2(gamma), and its standard deviation over samples.
     pub s2_mean: Estimate,
     pub s2_std: f64,
-    /// -<omega>/gdot from instantaneous angular velocities.
+    /// `-<omega>/gdot` from instantaneous angular velocities.
     pub omega: Estimate,
     /// -<dtheta/dt>/gdot from the accumulated angles: the exact time average between samples.
     pub rotation: Estimate,

@@ -265,7 +265,7 @@ pub fn layers(ly: f64, width: f64) -> usize {
 /// C(y): counts of particle centres in M layers spanning the box, and per sample the sums
 /// sum_k c_k c_(k+m) (periodic in k) for lags m = 0..=M/2. With n = N/(L_x L_y) and Dy = L_y/M,
 /// C(m Dy) = (<sum_k c_k c_(k+m)> - N^2/M) / (N Dy), which is MODEL.md's
-/// (L_x/(n L_y)) Integral dy' [<n(y + y') n(y')> - <n>^2] on the layers.
+/// `(L_x/(n L_y)) Integral dy' [<n(y + y') n(y')> - <n>^2]` on the layers.
 pub struct LayerCorrelation<L, R> {
     layer: L,
     pub sums: BlockedCounts<R>,

@@ -1,8 +1,8 @@
 //! Two f64 lanes: packed square roots, divisions and products for the loops over particles
 //! (the orientation update: a square root and a division per particle with torques) and over
 //! listed pairs (two pairs per evaluation, comparisons as lane masks and selects instead of
-//! branches); and, in the step's AVX2 copy, four lanes ([`F4`], private to the crate), or eight
-//! in its AVX-512 twins ([`F8`], likewise) where the processor has AVX-512F and DQ. The pair
+//! branches); and, in the step's AVX2 copy, four lanes (`F4`, private to the crate), or eight
+//! in its AVX-512 twins (`F8`, likewise) where the processor has AVX-512F and DQ. The pair
 //! kernels, the velocities and the per-particle updates are written once over [`Lanes`].
 //!
 //! The compiler cannot vectorise a loop that calls `libm::sqrt` (it is inline assembly on x86),
@@ -13,7 +13,7 @@
 //!
 //! This is the only module of the core with `unsafe`: the intrinsics are `unsafe` to call only
 //! because they need their target feature, which the `cfg` of the module guarantees at compile time
-//! for [`F2`], and the AVX2 step for [`F4`] at run time (its module's text); none of them touches
+//! for [`F2`], and the AVX2 step for `F4` at run time (its module's text); none of them touches
 //! memory.
 #![allow(unsafe_code)]
 
@@ -383,7 +383,7 @@ impl F2 {
 }
 
 /// A pack of f64 lanes, as the pair kernels' lane code is written: once, for [`F2`] everywhere
-/// and for [`F4`] in the step's AVX2 copy. Every operation is each lane's IEEE operation, so a
+/// and for `F4` in the step's AVX2 copy. Every operation is each lane's IEEE operation, so a
 /// lane holds the scalar code's bits whatever the width.
 pub trait Lanes:
     Copy

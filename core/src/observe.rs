@@ -111,7 +111,7 @@ pub struct Sample {
     pub time: f64,
     pub strain: f64,
     pub nematic: Nematic,
-    /// -<omega>/gdot of the instantaneous angular velocities (NaN without shear).
+    /// `-<omega>/gdot` of the instantaneous angular velocities (NaN without shear).
     pub omega: f64,
     /// Sum of the accumulated rotation angles (for exact time averages of the rotation).
     pub angle_sum: f64,

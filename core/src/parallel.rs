@@ -56,7 +56,7 @@ pub struct PairLoop<'c, K: PairKernel, const AVX2: bool = false> {
     pub min_fraction: f64,
     /// In the AVX2 copy: the lane loops (the rods' [`PairLoop::add_forces`] with
     /// [`PairKernel::LANES`], the disks' [`PairLoop::add_central_forces`]) in eight lanes of
-    /// AVX-512 ([`F8`]) instead of four. Set only by `Sim` after `Sim::use_avx512`, whose
+    /// AVX-512 (`F8`) instead of four. Set only by `Sim` after `Sim::use_avx512`, whose
     /// caller has checked the processor.
     pub wide: bool,
 }
@@ -861,7 +861,11 @@ impl Batch {
 }
 
 /// What the velocity loop reads: V = host flow + mobility times the elastic force (and the
-/// same for the rotation), in place of the forces.
+/// same for the rotation), in place of the forces. Not exhaustive, as [`PairLoop`]: made only
+/// in this crate, so that one with `wide` (whose AVX-512 code [`Velocities::apply_block`] runs
+/// with `AVX2`) is made only on a processor checked for it; from safe code outside, on one
+/// without AVX-512, that would be undefined behaviour.
+#[non_exhaustive]
 pub struct Velocities<'c> {
     pub cols: Columns<'c>,
     pub mob_t: &'c [f64],

@@ -147,9 +147,9 @@ impl Angles for MeanRateTimes<'_> {
     }
 }
 
-/// Turns every vector in place: (ux[i], uy[i]) = rotate(ux[i], uy[i], phi(i)), angle[i] += phi(i),
-/// [`Lanes::N`] particles at a time (packed square roots and divisions; the same bits as
-/// [`rotate`]), the last ones alone. `shared` gives the factors of [`shared_turn`] when every
+/// Turns every vector in place: `(ux[i], uy[i]) = rotate(ux[i], uy[i], phi(i))`,
+/// `angle[i] += phi(i)`, [`Lanes::N`] particles at a time (packed square roots and divisions;
+/// the same bits as [`rotate`]), the last ones alone. `shared` gives the factors of [`shared_turn`] when every
 /// vector turns by the same angle (computed once): then each vector is [`apply_shared_turn`].
 #[inline(always)]
 pub fn rotate_columns<L: Lanes, P: Angles>(
