@@ -49,6 +49,12 @@ use glam::DVec2;
 use heapless::Vec as FixedVec;
 
 use crate::error::Error;
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "sse2",
+    not(feature = "soft-float")
+))]
+use crate::lanes::F8;
 use crate::lanes::{Lanes, F2};
 use crate::lees_edwards::{image, LeesEdwards};
 use crate::parallel::{Executor, RowTask, Task, MAX_WORKERS};
@@ -338,7 +344,7 @@ impl<'a> NeighbourList<'a> {
         range: core::ops::Range<usize>,
     ) -> f64 {
         if let Some(sp) = &self.spines {
-            return self.largest_spine_deviation2(sp, cols, bx, strain, range);
+            return self.largest_spine_deviation2::<F2>(sp, cols, bx, strain, range);
         }
         let (x0, y0) = (&self.x0[range.clone()], &self.y0[range.clone()]);
         let (x, y) = (&cols.x[range.clone()], &cols.y[range]);
@@ -371,6 +377,37 @@ impl<'a> NeighbourList<'a> {
         m2
     }
 
+    /// [`NeighbourList::largest_deviation2`] with a list by spines in eight lanes of AVX-512
+    /// (`F8`) instead of two: the same number (each lane the scalar form's bits, and their
+    /// maximum). At N = 65536 with rods at alpha = 1 the check in two lanes took 3.8% of a run
+    /// (README, Performance).
+    ///
+    /// Not on x86_64 targets without SSE2 (x86_64-unknown-none, whose floats are soft): a
+    /// function that is not generic is compiled in this crate, and LLVM cannot compile AVX-512
+    /// code for such a target.
+    ///
+    /// # Safety
+    /// The processor has AVX-512F and DQ.
+    #[cfg(all(
+        target_arch = "x86_64",
+        target_feature = "sse2",
+        not(feature = "soft-float")
+    ))]
+    #[target_feature(enable = "avx2,avx512f,avx512dq")]
+    #[allow(unsafe_code)]
+    pub(crate) unsafe fn largest_deviation2_avx512(
+        &self,
+        cols: &Columns<'_>,
+        bx: &LeesEdwards,
+        strain: f64,
+        range: core::ops::Range<usize>,
+    ) -> f64 {
+        match &self.spines {
+            Some(sp) => self.largest_spine_deviation2::<F8>(sp, cols, bx, strain, range),
+            None => self.largest_deviation2(cols, bx, strain, range),
+        }
+    }
+
     /// [`NeighbourList::largest_deviation2`] by spines: the largest deviation of a spine point
     /// from its affinely moved place, |r - A r0| + h |u - A u0| for the spine's half-length h
     /// (a point s u moves by the centre's deviation plus s (u - A u0)).
@@ -380,7 +417,8 @@ impl<'a> NeighbourList<'a> {
     /// perf), the last one alone; each lane has the scalar form's bits (the same operations, the
     /// images chosen by masks as in [`LeesEdwards::separation_lanes`]), and a maximum of the
     /// same numbers is the same number whatever their order.
-    fn largest_spine_deviation2(
+    #[inline(always)]
+    fn largest_spine_deviation2<L: Lanes>(
         &self,
         sp: &Spines<'_>,
         cols: &Columns<'_>,
@@ -409,31 +447,30 @@ impl<'a> NeighbourList<'a> {
         let dg = strain - self.strain0;
         let deforming = self.settings.deforming;
         let h = sp.half_alpha;
-        let mut most = F2::splat(0.0);
+        let mut most = L::splat(0.0);
         let mut k = 0;
-        while k + F2::N <= n {
-            let at = |c: &[f64]| <F2 as Lanes>::load(&c[k..]);
+        while k + L::N <= n {
+            let at = |c: &[f64]| L::load(&c[k..]);
             let (dx, dy, ax, ay) = if deforming {
-                let (fxl, fyl) = (F2::splat(fx), F2::splat(fy));
+                let (fxl, fyl) = (L::splat(fx), L::splat(fy));
                 let (dx, dy) = bx.separation_lanes(at(x0) * fxl, at(y0) * fyl, at(x), at(y));
                 (dx, dy, fxl * at(ux0), fyl * at(uy0))
             } else {
-                let dgl = F2::splat(dg);
+                let dgl = L::splat(dg);
                 let (dx, dy) = bx.separation_lanes(at(x0) + dgl * at(y0), at(y0), at(x), at(y));
                 // The affinely advected reference point may sit outside the box: reduce once
                 // more.
-                let (right, left) = (dx.gt(F2::splat(bx.half_lx)), dx.lt(F2::splat(-bx.half_lx)));
-                let dx = dx - image::<F2>(right, left, bx.lx);
+                let (right, left) = (dx.gt(L::splat(bx.half_lx)), dx.lt(L::splat(-bx.half_lx)));
+                let dx = dx - image::<L>(right, left, bx.lx);
                 (dx, dy, at(ux0) + dgl * at(uy0), at(uy0))
             };
             let (ex, ey) = (at(ux) - ax, at(uy) - ay);
-            let m =
-                (dx * dx + dy * dy).sqrt() + F2::splat(h) * at(dia) * (ex * ex + ey * ey).sqrt();
-            most = F2::select(m.gt(most), m, most);
-            k += F2::N;
+            let m = (dx * dx + dy * dy).sqrt() + L::splat(h) * at(dia) * (ex * ex + ey * ey).sqrt();
+            most = L::select(m.gt(most), m, most);
+            k += L::N;
         }
         let mut m_all: f64 = 0.0;
-        for l in 0..F2::N {
+        for l in 0..L::N {
             if most.lane(l) > m_all {
                 m_all = most.lane(l);
             }
@@ -1150,8 +1187,8 @@ mod tests {
 
     #[test]
     fn the_spine_check_in_lanes_finds_the_largest_scalar_deviation() {
-        // The exact check by spines takes two particles at a time in lanes, the last one of an
-        // odd range alone: over the whole range it must give the bits of the largest of the
+        // The exact check by spines takes two (or, in AVX-512, eight) particles at a time in
+        // lanes, the last ones of a range alone: over the whole range it must give the bits of the largest of the
         // particles' deviations, each from a range of one (the scalar form). Moves and turns
         // of all sizes, so that some particles' advected references cross the box sides (the
         // images the lanes choose by masks), in simple shear with and without strain and in
@@ -1219,6 +1256,22 @@ mod tests {
                         "deforming {deforming}, trial {trial}, particles {a}..{b}"
                     );
                     assert!(whole > 0.0);
+                    // Eight lanes, where the processor has them: the same bits.
+                    #[cfg(all(
+                        target_arch = "x86_64",
+                        target_feature = "sse2",
+                        not(feature = "soft-float")
+                    ))]
+                    if crate::lanes::tests_run_f8() {
+                        // SAFETY: the processor has AVX-512F and DQ (just checked).
+                        #[allow(unsafe_code)]
+                        let wide = unsafe { list.largest_deviation2_avx512(&view, &bx, dg, a..b) };
+                        assert_eq!(
+                            wide.to_bits(),
+                            one.to_bits(),
+                            "AVX-512: deforming {deforming}, trial {trial}, particles {a}..{b}"
+                        );
+                    }
                 }
             }
         }

@@ -1134,8 +1134,8 @@ impl<'a, K: PairKernel, S: Scheme> Sim<'a, K, S> {
             Some(answer) => answer,
             None => {
                 // The exact check, split over the workers (a maximum: the same number).
-                let list = &self.list;
-                let deviation = |r| list.largest_deviation2(&cols, bx, strain, r);
+                let (list, wide) = (&self.list, self.avx512);
+                let deviation = |r| list_deviation2(list, wide, &cols, bx, strain, r);
                 let m2 = parallel::largest(self.par, cols.x.len(), &deviation);
                 let rebuild = self.list.answer(bx, strain, m2);
                 if !rebuild {
@@ -2098,6 +2098,30 @@ fn shared_factors<K: PairKernel>(n: usize, phi0: impl FnOnce() -> f64) -> Option
 }
 
 /// Adds the contact of the pair (i, j) to both particles' forces (and torques).
+/// [`NeighbourList::largest_deviation2`], in AVX-512 where `wide` ([`Sim::use_avx512`]).
+#[allow(unsafe_code)]
+fn list_deviation2(
+    list: &NeighbourList<'_>,
+    wide: bool,
+    cols: &Columns<'_>,
+    bx: &LeesEdwards,
+    strain: f64,
+    range: core::ops::Range<usize>,
+) -> f64 {
+    #[cfg(all(
+        target_arch = "x86_64",
+        target_feature = "sse2",
+        not(feature = "soft-float")
+    ))]
+    if wide {
+        // SAFETY: `avx512` is set only by `Sim::use_avx512`, whose caller has checked the
+        // processor for AVX-512F and DQ.
+        return unsafe { list.largest_deviation2_avx512(cols, bx, strain, range) };
+    }
+    let _ = wide;
+    list.largest_deviation2(cols, bx, strain, range)
+}
+
 #[inline(always)]
 fn add_pair<K: PairKernel>(
     fx: &mut [f64],
