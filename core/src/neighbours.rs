@@ -799,10 +799,14 @@ impl<'g> Grid<'g> {
 
     /// By spines: whether the spines of i and j (centre separation `dr`) are closer than
     /// d + skin (with a margin for rounding).
-    fn spines_within(&self, cols: &Columns<'_>, i: usize, j: usize, dr: DVec2) -> bool {
-        let Some(half_alpha) = self.half_alpha else {
-            return true;
-        };
+    fn spines_closer(
+        &self,
+        half_alpha: f64,
+        cols: &Columns<'_>,
+        i: usize,
+        j: usize,
+        dr: DVec2,
+    ) -> bool {
         let (di, dj) = (cols.diameter[i], cols.diameter[j]);
         let (ui, uj) = (
             DVec2::new(cols.ux[i], cols.uy[i]),
@@ -826,33 +830,74 @@ impl<'g> Grid<'g> {
         row_start: &mut [u32],
         pairs: &mut [u32],
     ) -> usize {
+        match self.half_alpha {
+            None => self.rows_by::<false, F>(cols, bx, reach, rows, row_start, pairs, 0.0),
+            Some(h) => self.rows_by::<true, F>(cols, bx, reach, rows, row_start, pairs, h),
+        }
+    }
+
+    /// [`Grid::rows`] by centres, or (`SPINES`, with the half spine length per unit diameter
+    /// `half_alpha`) by spines. By centres an entry is written wherever the count stands and
+    /// the count grows by whether the pair is within reach: no branch on that test, whose
+    /// outcome the predictor cannot learn in a run. Criterion's neighbour_rebuild at N = 16384
+    /// took 11% less time than with the branch (and a call of the spines' test in it), at
+    /// N = 1024 8% more, where the bench builds the same list again and again and the branch
+    /// predictor learns its outcomes; the disk rows of `shearsim bench` at N = 65536, where the
+    /// list is rebuilt about every 300 steps, went from 7.8-8.1 to 7.5-7.7 ns per particle-step
+    /// (README, Performance). By spines the closest points are computed only for the pairs
+    /// within reach.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn rows_by<const SPINES: bool, F: Fn(f64, f64) -> f64>(
+        &self,
+        cols: &Columns<'_>,
+        bx: &LeesEdwards,
+        reach: &F,
+        rows: Range<usize>,
+        row_start: &mut [u32],
+        pairs: &mut [u32],
+        half_alpha: f64,
+    ) -> usize {
         let (ncs, ncy) = (self.ncs, self.ncy);
         let cap = pairs.len();
         let mut count = 0usize;
+        let n = cols.x.len();
+        let (x, y, dia) = (&cols.x[..n], &cols.y[..n], &cols.diameter[..n]);
         for (k, i) in rows.enumerate() {
             let c = row_start[k] as usize;
             row_start[k] = count as u32;
             let row_begin = count;
             let (ci_y, ci_s) = (c / ncs, c % ncs);
-            let (xi, yi, di) = (cols.x[i], cols.y[i], cols.diameter[i]);
+            let (xi, yi, di) = (x[i], y[i], dia[i]);
             for cy in stencil(ci_y, ncy) {
                 for cs in stencil(ci_s, ncs) {
                     let cell = cy * ncs + cs;
                     let (a, b) = (self.starts[cell] as usize, self.starts[cell + 1] as usize);
-                    for &j in &self.members[a..b] {
+                    let members = &self.members[a..b];
+                    for &j in members {
                         let j = j as usize;
                         if j <= i {
                             continue;
                         }
-                        let (dx, dy) = bx.separation(xi, yi, cols.x[j], cols.y[j]);
-                        let r = reach(di, cols.diameter[j]) + self.skin;
-                        if dx * dx + dy * dy < r * r
-                            && self.spines_within(cols, i, j, DVec2::new(dx, dy))
-                        {
-                            if count < cap {
-                                pairs[count] = j as u32;
+                        let (dx, dy) = bx.separation(xi, yi, x[j], y[j]);
+                        let r = reach(di, dia[j]) + self.skin;
+                        let near = dx * dx + dy * dy < r * r;
+                        if SPINES {
+                            if near
+                                && self.spines_closer(half_alpha, cols, i, j, DVec2::new(dx, dy))
+                            {
+                                if count < cap {
+                                    pairs[count] = j as u32;
+                                }
+                                count += 1;
                             }
-                            count += 1;
+                        } else {
+                            // Past the capacity the last place takes every entry: the count
+                            // then says the list does not fit, and nothing of it is used.
+                            if let Some(last) = cap.checked_sub(1) {
+                                pairs[count.min(last)] = j as u32;
+                            }
+                            count += near as usize;
                         }
                     }
                 }
@@ -1043,13 +1088,18 @@ mod tests {
 
         /// With `deforming`, a list for pure shear (the box stretches).
         fn list_of(&mut self, skin: f64, deforming: bool) -> NeighbourList<'_> {
+            self.made(skin, deforming, true)
+        }
+
+        /// A list by centres, or (`spines`) by spines.
+        fn made(&mut self, skin: f64, deforming: bool, spines: bool) -> NeighbourList<'_> {
             let settings = ListSettings {
                 skin,
                 min_cell: 0.0,
                 shear_factor: 1.5,
                 deforming,
             };
-            NeighbourList::new(
+            let list = NeighbourList::new(
                 &mut self.x0,
                 &mut self.y0,
                 &mut self.cells,
@@ -1060,51 +1110,98 @@ mod tests {
                 settings,
                 rod_reach(1.4, 1.4),
             )
-            .unwrap()
-            .with_spines(&mut self.ux0, &mut self.uy0, 0.5 * ALPHA, 1.4)
-            .unwrap()
+            .unwrap();
+            if !spines {
+                return list;
+            }
+            list.with_spines(&mut self.ux0, &mut self.uy0, 0.5 * ALPHA, 1.4)
+                .unwrap()
         }
     }
 
     #[test]
-    fn a_list_by_spines_holds_exactly_the_pairs_whose_spines_come_within_d_plus_skin() {
-        use crate::state::ColumnsMut;
+    fn a_list_by_centres_holds_exactly_the_pairs_within_reach_plus_skin() {
+        // The rows by centres write every candidate and count only those within reach: the
+        // list must hold each pair whose centres are within reach + skin, and no other.
         let skin = 0.3;
+        with_rod_list(skin, false, |view, bx, rows, pairs| {
+            let mut listed = 0;
+            for i in 0..M {
+                let row = &pairs[rows[i] as usize..rows[i + 1] as usize];
+                assert!(row.windows(2).all(|w| w[0] < w[1]), "row {i} sorted");
+                for j in i + 1..M {
+                    let (dx, dy) = bx.separation(view.x[i], view.y[i], view.x[j], view.y[j]);
+                    let r = crate::lanes::sqrt(dx * dx + dy * dy);
+                    let limit = rod_reach(view.diameter[i], view.diameter[j]) + skin;
+                    let within = row.contains(&(j as u32));
+                    if (r / limit - 1.0).abs() < 1e-12 {
+                        continue; // at the limit up to rounding: either answer is right
+                    }
+                    assert_eq!(
+                        within,
+                        r < limit,
+                        "pair {i} {j}: r {r}, reach + skin {limit}"
+                    );
+                    listed += within as usize;
+                }
+            }
+            // Each row holds only pairs above its particle.
+            assert_eq!(listed, rows[M] as usize);
+            assert!(listed > 3 * M, "{listed} pairs");
+        });
+    }
+
+    #[test]
+    fn a_list_by_spines_holds_exactly_the_pairs_whose_spines_come_within_d_plus_skin() {
+        let skin = 0.3;
+        with_rod_list(skin, true, |view, bx, rows, pairs| {
+            let (mut listed, mut near) = (0, 0);
+            for i in 0..M {
+                let row = &pairs[rows[i] as usize..rows[i + 1] as usize];
+                assert!(row.windows(2).all(|w| w[0] < w[1]), "row {i} sorted");
+                for j in i + 1..M {
+                    let (r, d) = spine_distance(view, bx, i, j);
+                    let limit = d + skin;
+                    let within = row.contains(&(j as u32));
+                    if (r / limit - 1.0).abs() < 1e-8 {
+                        continue; // inside the rounding margin: either answer is right
+                    }
+                    assert_eq!(
+                        within,
+                        r < limit,
+                        "pair {i} {j}: spine distance {r}, d + skin {limit}"
+                    );
+                    listed += within as usize;
+                    let (dx, dy) = bx.separation(view.x[i], view.y[i], view.x[j], view.y[j]);
+                    near += (dx * dx + dy * dy < (rod_reach(2.0 * d, 0.0) + skin).powi(2)) as usize;
+                }
+            }
+            // About 2.5 pairs per particle by spines, a third more centres within reach + skin.
+            assert!(
+                listed > 2 * M && (listed as f64) < 0.85 * near as f64,
+                "{listed} of {near}"
+            );
+        });
+    }
+
+    /// Builds a list of [`random_rods`] (by spines, or by centres) with `skin` in a box sheared
+    /// by offset 0.3 and shows `f` the columns, the box and the list's rows and entries.
+    fn with_rod_list(
+        skin: f64,
+        spines: bool,
+        f: impl FnOnce(&Columns<'_>, &LeesEdwards, &[u32], &[u32]),
+    ) {
+        use crate::state::ColumnsMut;
         let mut arena = [0.0; 6 * M];
         let l = random_rods(&mut arena);
         let cols = ColumnsMut::split(&mut arena, M).unwrap();
         let view = cols.view();
         let bx = LeesEdwards::new(l, 0.3);
         let mut bufs = Buffers::new();
-        let mut list = bufs.list(skin);
+        let mut list = bufs.made(skin, false, spines);
         list.build(&view, &bx, 0.0, rod_reach, None).unwrap();
         let (rows, pairs) = list.rows();
-        let (mut listed, mut near) = (0, 0);
-        for i in 0..M {
-            let row = &pairs[rows[i] as usize..rows[i + 1] as usize];
-            assert!(row.windows(2).all(|w| w[0] < w[1]), "row {i} sorted");
-            for j in i + 1..M {
-                let (r, d) = spine_distance(&view, &bx, i, j);
-                let limit = d + skin;
-                let within = row.contains(&(j as u32));
-                if (r / limit - 1.0).abs() < 1e-8 {
-                    continue; // inside the rounding margin: either answer is right
-                }
-                assert_eq!(
-                    within,
-                    r < limit,
-                    "pair {i} {j}: spine distance {r}, d + skin {limit}"
-                );
-                listed += within as usize;
-                let (dx, dy) = bx.separation(view.x[i], view.y[i], view.x[j], view.y[j]);
-                near += (dx * dx + dy * dy < (rod_reach(2.0 * d, 0.0) + skin).powi(2)) as usize;
-            }
-        }
-        // About 2.5 pairs per particle by spines, a third more centres within reach + skin.
-        assert!(
-            listed > 2 * M && (listed as f64) < 0.85 * near as f64,
-            "{listed} of {near}"
-        );
+        f(&view, &bx, rows, pairs);
     }
 
     #[test]
