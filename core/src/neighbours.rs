@@ -412,9 +412,9 @@ impl<'a> NeighbourList<'a> {
     /// from its affinely moved place, |r - A r0| + h |u - A u0| for the spine's half-length h
     /// (a point s u moves by the centre's deviation plus s (u - A u0)).
     ///
-    /// Two particles at a time in lanes ([`F2`]: the two square roots of each particle are the
-    /// check's cost, and at N = 262144 with rods at alpha = 1 the check took 4% of the step,
-    /// perf), the last one alone; each lane has the scalar form's bits (the same operations, the
+    /// [`Lanes::N`] particles at a time in lanes (two in [`F2`], eight in the AVX-512 twin: the
+    /// two square roots of each particle are the check's cost, and at N = 262144 with rods at
+    /// alpha = 1 the check took 4% of the step, perf), the last ones alone; each lane has the scalar form's bits (the same operations, the
     /// images chosen by masks as in [`LeesEdwards::separation_lanes`]), and a maximum of the
     /// same numbers is the same number whatever their order.
     #[inline(always)]

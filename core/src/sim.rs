@@ -2097,7 +2097,6 @@ fn shared_factors<K: PairKernel>(n: usize, phi0: impl FnOnce() -> f64) -> Option
     }
 }
 
-/// Adds the contact of the pair (i, j) to both particles' forces (and torques).
 /// [`NeighbourList::largest_deviation2`], in AVX-512 where `wide` ([`Sim::use_avx512`]).
 #[allow(unsafe_code)]
 fn list_deviation2(
@@ -2122,6 +2121,7 @@ fn list_deviation2(
     list.largest_deviation2(cols, bx, strain, range)
 }
 
+/// Adds the contact of the pair (i, j) to both particles' forces (and torques).
 #[inline(always)]
 fn add_pair<K: PairKernel>(
     fx: &mut [f64],
